@@ -1,0 +1,1 @@
+"""The hdsl compiler: op table, lowering to JAX, heuristic table, reference interpreter, certificate."""

@@ -1,0 +1,126 @@
+"""The canonical formatter: ``format_module(m)`` prints source that parses back
+to an equal tree (``parse(format_module(m)) == m``), comments included."""
+
+from __future__ import annotations
+
+from hdsl.dsl import ast as A
+
+INDENT = "    "
+
+# Binding strength of each node kind (higher binds tighter), as in grammar.lark.
+_IF, _OR, _AND, _NOT, _CMP, _SUM, _TERM, _UNARY, _POSTFIX = range(1, 10)
+_BIN_LEVEL = {
+    A.BinOp.OR: _OR, A.BinOp.AND: _AND,
+    A.BinOp.LT: _CMP, A.BinOp.LE: _CMP, A.BinOp.GT: _CMP, A.BinOp.GE: _CMP, A.BinOp.EQ: _CMP, A.BinOp.NE: _CMP,
+    A.BinOp.ADD: _SUM, A.BinOp.SUB: _SUM, A.BinOp.MUL: _TERM, A.BinOp.DIV: _TERM, A.BinOp.MOD: _TERM,
+}
+
+
+def _level(e) -> int:
+    if isinstance(e, A.If):
+        return _IF
+    if isinstance(e, A.Binary):
+        return _BIN_LEVEL[e.op]
+    if isinstance(e, A.Unary):
+        return _NOT if e.op is A.UnOp.NOT else _UNARY
+    if isinstance(e, A.Num) and e.value < 0:
+        return _UNARY
+    return _POSTFIX + 1
+
+
+def number(n: A.Num) -> str:
+    if n.is_int:
+        return str(int(n.value))
+    text = repr(float(n.value))
+    return text
+
+
+def expr(e, min_level: int = 0) -> str:
+    text = _expr(e)
+    if _level(e) < min_level:
+        return f"({text})"
+    return text
+
+
+def _expr(e) -> str:
+    if isinstance(e, A.Num):
+        return number(e)
+    if isinstance(e, A.Bool):
+        return "true" if e.value else "false"
+    if isinstance(e, A.Name):
+        return e.id
+    if isinstance(e, A.Field):
+        return f"{expr(e.obj, _POSTFIX)}.{e.name}"
+    if isinstance(e, A.Call):
+        return f"{e.func}({', '.join(expr(a) for a in e.args)})"
+    if isinstance(e, A.Unary):
+        if e.op is A.UnOp.NOT:
+            return f"not {expr(e.operand, _NOT)}"
+        return f"-{expr(e.operand, _UNARY)}"
+    if isinstance(e, A.Binary):
+        lvl = _BIN_LEVEL[e.op]
+        if lvl == _CMP:  # non-associative: both sides one level tighter
+            return f"{expr(e.left, _SUM)} {e.op.value} {expr(e.right, _SUM)}"
+        return f"{expr(e.left, lvl)} {e.op.value} {expr(e.right, lvl + 1)}"
+    if isinstance(e, A.If):
+        return f"if {expr(e.cond)} then {expr(e.then)} else {expr(e.else_)}"
+    raise TypeError(f"not an expression: {e!r}")
+
+
+def _comment(text: str) -> str:
+    return f"# {text}" if text else "#"
+
+
+def _stmt(s) -> str:
+    if isinstance(s, A.Param):
+        return f"param {s.name}: {s.type} in {number(s.lo)}..{number(s.hi)} = {number(s.default)}"
+    if isinstance(s, A.Draw):
+        return f"draw {s.name} = {expr(s.expr)}"
+    if isinstance(s, A.Let):
+        return f"let {s.name} = {expr(s.expr)}"
+    if isinstance(s, A.Seek):
+        return f"seek {expr(s.point)}"
+    if isinstance(s, A.Move):
+        return f"move {expr(s.velocity)}"
+    if isinstance(s, A.Steer):
+        return f"steer {expr(s.turn)}, {expr(s.accel)}"
+    raise TypeError(f"not a statement: {s!r}")
+
+
+def _with_comments(lines: list[str], node, text: str, indent: str) -> None:
+    for c in node.comments:
+        lines.append(indent + _comment(c))
+    line = indent + text
+    if node.trailing is not None:
+        line += "  " + _comment(node.trailing)
+    lines.append(line)
+
+
+def format_program(p: A.Program) -> str:
+    lines: list[str] = []
+    _with_comments(lines, p, f"{p.kind} {p.name} {{", "")
+    params = [d for d in p.decls if isinstance(d, A.Param)]
+    rest = [d for d in p.decls if not isinstance(d, A.Param)]
+    ordered = list(p.decls)
+    prev = None
+    for d in ordered:
+        if prev is not None and isinstance(prev, A.Param) and not isinstance(d, A.Param):
+            lines.append("")
+        _with_comments(lines, d, _stmt(d), INDENT)
+        prev = d
+    if p.decls:
+        lines.append("")
+    _with_comments(lines, p.output, _stmt(p.output), INDENT)
+    for c in p.closing_comments:
+        lines.append(INDENT + _comment(c))
+    lines.append("}")
+    del params, rest
+    return "\n".join(lines)
+
+
+def format_module(m: A.Module) -> str:
+    parts = [format_program(p) for p in m.programs]
+    text = "\n\n".join(parts)
+    if m.end_comments:
+        text += "\n\n" + "\n".join(_comment(c) for c in m.end_comments)
+    return text + "\n"
