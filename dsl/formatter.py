@@ -32,6 +32,9 @@ def number(n: A.Num) -> str:
     if n.is_int:
         return str(int(n.value))
     text = repr(float(n.value))
+    if "e" in text:  # 1e-06 -> 1e-6, 1e+20 -> 1e20
+        mantissa, exponent = text.split("e")
+        text = f"{mantissa}e{int(exponent)}"
     return text
 
 
@@ -68,7 +71,8 @@ def _expr(e) -> str:
 
 
 def _comment(text: str) -> str:
-    return f"# {text}" if text else "#"
+    """Comments keep their text exactly (what follows '#', trailing blanks dropped)."""
+    return "#" + text
 
 
 def _stmt(s) -> str:
@@ -99,12 +103,9 @@ def _with_comments(lines: list[str], node, text: str, indent: str) -> None:
 def format_program(p: A.Program) -> str:
     lines: list[str] = []
     _with_comments(lines, p, f"{p.kind} {p.name} {{", "")
-    params = [d for d in p.decls if isinstance(d, A.Param)]
-    rest = [d for d in p.decls if not isinstance(d, A.Param)]
-    ordered = list(p.decls)
     prev = None
-    for d in ordered:
-        if prev is not None and isinstance(prev, A.Param) and not isinstance(d, A.Param):
+    for d in p.decls:  # a blank line wherever the kind of declaration changes
+        if prev is not None and type(prev) is not type(d):
             lines.append("")
         _with_comments(lines, d, _stmt(d), INDENT)
         prev = d
@@ -114,7 +115,6 @@ def format_program(p: A.Program) -> str:
     for c in p.closing_comments:
         lines.append(INDENT + _comment(c))
     lines.append("}")
-    del params, rest
     return "\n".join(lines)
 
 

@@ -405,7 +405,7 @@ def _comments(text: str) -> list[tuple[int, int, str]]:
     for m in _COMMENT_RE.finditer(text):
         line = text.count("\n", 0, m.start()) + 1
         col = m.start() - (text.rfind("\n", 0, m.start()) + 1) + 1
-        out.append((line, col, m.group(0)[1:].strip()))
+        out.append((line, col, m.group(0)[1:].rstrip()))
     return out
 
 

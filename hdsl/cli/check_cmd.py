@@ -1,0 +1,53 @@
+"""hdslc check: parse and type-check .hdsl files, reporting every error."""
+
+from __future__ import annotations
+
+import argparse
+
+from hdsl.cli._common import EXIT_DIAGNOSTICS, EXIT_OK, add_output_flags
+from hdsl.cli._files import collect
+
+EXAMPLES = """\
+examples:
+  hdslc check my_heuristic.hdsl
+  hdslc check heuristics/            every .hdsl file under a directory
+  hdslc check --builtin              the shipped library
+  hdslc check --json bad.hdsl        diagnostics as JSON
+"""
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("check", help="type-check .hdsl files", description="Parse and type-check .hdsl files; every error in every file is reported.",
+                       epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("files", nargs="*", metavar="FILE", help=".hdsl files or directories")
+    p.add_argument("--builtin", action="store_true", help="also check the shipped heuristic library")
+    add_output_flags(p)
+    p.set_defaults(func=run)
+
+
+def check_files(files: list[str]):
+    """(programs by file, diagnostics, sources) for a list of files."""
+    from hdsl.compiler.table import load_sources, read_files
+
+    items, diags = read_files(files)
+    programs, d = load_sources(items)
+    return programs, diags + d, dict(items)
+
+
+def run(args, ui) -> int:
+    from hdsl.dsl.diagnostics import render, summary
+
+    files = collect(args.files, builtin=args.builtin)
+    programs, diags, sources = check_files(files)
+    if ui.json:
+        ui.emit_json({
+            "files": len(files),
+            "programs": [{"name": cp.name, "kind": cp.kind, "path": cp.path} for cp in programs],
+            "diagnostics": [d.to_json() for d in diags],
+        })
+    else:
+        for d in diags:
+            ui.error(render(d, sources.get(d.path)))
+        if not ui.quiet or diags:
+            (ui.error if diags else ui.out)(summary(diags, len(files)))
+    return EXIT_DIAGNOSTICS if diags else EXIT_OK
