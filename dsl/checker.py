@@ -213,6 +213,10 @@ class _Checker:
             return self.it_stack[-1]
         if e.id in self.scope:
             t, how = self.scope[e.id]
+            if self.in_draw and e.id == "self" and e is not getattr(self, "field_obj", None):
+                self.error(e.span, "a draw is fixed at spawn and cannot read 'self' as a whole, which changes during the episode", "draw-scope",
+                           "a draw may read self's spawn-time fields, e.g. self.spawn_pos")
+                return T.ERROR
             if self.in_draw and how in (_BIND_OBS, _BIND_LET) and e.id not in ("self", "target"):
                 self.error(e.span, f"a draw is fixed at spawn and cannot read '{e.id}', which changes during the episode", "draw-scope",
                            "a draw may read params, earlier draws, constants and self's spawn-time fields")
@@ -232,6 +236,7 @@ class _Checker:
         return T.ERROR
 
     def field(self, e: A.Field) -> T:
+        self.field_obj = e.obj  # `self.FIELD` in a draw: the field is checked below
         t = self.expr(e.obj)
         if t == T.ERROR:
             return T.ERROR

@@ -120,4 +120,8 @@ def did_you_mean(name: str, candidates: Iterable[str]) -> str | None:
         lowered = {c.lower(): c for c in pool}
         if name.lower() in lowered:
             close = [lowered[name.lower()]]
+    if not close:  # position -> pos, velocity -> vel
+        prefixed = [c for c in pool if len(c) >= 3 and (name.lower().startswith(c.lower()) or c.lower().startswith(name.lower()))]
+        if prefixed:
+            close = [max(prefixed, key=len)]
     return close[0] if close else None

@@ -249,7 +249,7 @@ def _describe_token(tok: Token) -> str:
 _PYTHON_HINT = re.compile(r"^\s*(def|import|from|class|return|for|while|print)\b|^\s*if\b.*:\s*$", re.M)
 
 
-def _syntax_diag(path: str, exc: UnexpectedInput, source: str) -> Diagnostic:
+def _syntax_diag(path: str, exc: UnexpectedInput, source: str, piece: str = "file") -> Diagnostic:
     notes: tuple[str, ...] = ()
     if isinstance(exc, UnexpectedCharacters):
         line, col = exc.line, exc.column
@@ -265,7 +265,7 @@ def _syntax_diag(path: str, exc: UnexpectedInput, source: str) -> Diagnostic:
         code = "syntax"
     elif isinstance(exc, UnexpectedEOF):
         line, col = _end_position(source)
-        msg = f"unexpected end of file; expected {_expected_words(exc.expected)}"
+        msg = f"unexpected end of {piece}; expected {_expected_words(exc.expected)}"
         code = "syntax"
     else:
         assert isinstance(exc, UnexpectedToken)
@@ -275,7 +275,7 @@ def _syntax_diag(path: str, exc: UnexpectedInput, source: str) -> Diagnostic:
         else:
             line, col = tok.line, tok.column
         expected = exc.accepts or exc.expected
-        msg = f"unexpected {_describe_token(tok)}; expected {_expected_words(expected)}"
+        msg = f"unexpected {_describe_token(tok) if tok.type != '$END' else 'end of ' + piece}; expected {_expected_words(expected)}"
         if tok.type != "$END" and str(tok) in _KEYWORDS and "NAME" in expected:
             notes = (f"'{tok}' is a keyword and cannot be used as a name",)
         code = "syntax"
@@ -456,9 +456,16 @@ def _blank_outside(text: str, start: int, end: int) -> str:
     return blank(text[:start]) + text[start:end] + blank(text[end:])
 
 
+def _cut(text: str, end: int) -> str:
+    """text up to `end`, without trailing comments and blanks: a piece parsed on
+    its own ends there, so an error at its end is located there, not at the
+    end of the file."""
+    return _COMMENT_RE.sub(lambda m: " " * len(m.group(0)), text[:end]).rstrip()
+
+
 def _recover(text: str, path: str, first: UnexpectedInput) -> list[Diagnostic]:
     """Report one syntax error per broken statement, not just the first in the file."""
-    diags = [_syntax_diag(path, first, text)]
+    diags = [_syntax_diag(path, first, _cut(text, len(text)))]
     seen = {(diags[0].span.line, diags[0].span.col)}
     starts = [m.start() for m in _PROGRAM_START.finditer(text)] or [0]
     bounds = list(zip(starts, starts[1:] + [len(text)]))
@@ -469,7 +476,7 @@ def _recover(text: str, path: str, first: UnexpectedInput) -> list[Diagnostic]:
             parser.parse(chunk_text, start="start")
             continue
         except UnexpectedInput as exc:
-            d = _syntax_diag(path, exc, text)
+            d = _syntax_diag(path, exc, _cut(text, p1), "program")
             if (d.span.line, d.span.col) not in seen and not isinstance(exc, UnexpectedEOF):
                 seen.add((d.span.line, d.span.col))
                 diags.append(d)
@@ -490,7 +497,7 @@ def _recover(text: str, path: str, first: UnexpectedInput) -> list[Diagnostic]:
             try:
                 parser.parse(_blank_outside(text, s0, seg_end), start="stmt")
             except UnexpectedInput as exc:
-                d = _syntax_diag(path, exc, text)
+                d = _syntax_diag(path, exc, _cut(text, seg_end), "statement")
                 if (d.span.line, d.span.col) not in seen:
                     seen.add((d.span.line, d.span.col))
                     diags.append(d)
