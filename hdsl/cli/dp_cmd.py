@@ -105,7 +105,7 @@ def run(args: argparse.Namespace, ui: Any) -> int:
         too_many = use_all and args.blues > args.reds * (args.b_max or p.shape[1])
         hint = "; --allow-idle leaves the extra defenders idle" if too_many else ""
         return fail(f"no allocation: {exc}{hint}")
-    except ValueError as exc:  # TableError, or --k / --b-max beyond the table
+    except ValueError as exc:  # TableError, --k / --b-max beyond the table, a --top too big to hold
         return fail(str(exc))
 
     if ui.json:

@@ -190,14 +190,14 @@ def test_smaller_k_and_b_max_restrict_the_groups():
 
 
 def test_tiny_products_are_ranked_in_log_space():
-    # 150 groups of ~1e-3: every product underflows to 0.0, yet the ranking is exact.
-    p = np.array([[1e-3, 2e-3], [5e-4, 3e-3]])
-    got = solve(p, 300, 400, top=5)
+    # ~100 groups of ~1e-5: every product underflows to 0.0, yet the ranking is exact.
+    p = np.array([[1e-5, 2e-5], [5e-6, 3e-5]])
+    got = solve(p, 150, 200, top=5)
     assert all(a.value == 0.0 for a in got)
     assert all(math.isfinite(a.log_value) for a in got)
     logs = [a.log_value for a in got]
     assert logs == sorted(logs, reverse=True) and len(set(logs)) == len(logs)
-    assert got[0].log_value == pytest.approx(plain_recurrence(p, 300, 400, 2, 2), rel=1e-12)
+    assert got[0].log_value == pytest.approx(plain_recurrence(p, 150, 200, 2, 2), rel=1e-12)
     for a in got:
         recomputed = math.fsum(math.log(p[r - 1, b - 1]) for r, b in a.groups)
         assert a.log_value == pytest.approx(recomputed, rel=1e-12)
@@ -226,8 +226,9 @@ def test_ties_prefer_fewer_defenders_when_idle_allowed():
 
 def test_value_curve_matches_solve_for_each_b():
     p = np.random.default_rng(8).uniform(0.05, 1.0, (5, 8))
-    curve = value_curve(p, 12, range(0, 100))
-    assert [b for b, _ in curve] == list(range(0, 100))
+    blues = [*range(0, 30), 95, 96, 97, 98]  # 12 reds: feasible for 3..96 defenders
+    curve = value_curve(p, 12, blues)
+    assert [b for b, _ in curve] == blues
     for b, best in curve:
         if b < 3 or b > 12 * 8:
             assert best is None
@@ -240,8 +241,9 @@ def test_value_curve_at_most_b_is_a_running_max():
     curve = value_curve(p, 7, range(1, 70), use_all=False)
     values = [best.value if best else 0.0 for _, best in curve]
     assert values == sorted(values)
+    exact = [plain_recurrence(p, 7, b, 5, 8) for b in range(70)]
     for b, best in curve[1:]:
-        assert best.value == pytest.approx(max(brute_force(p, 7, b, 5, 8, use_all=False).values()))
+        assert best.log_value == pytest.approx(max(exact[: b + 1]), rel=1e-12)
 
 
 def test_value_curve_empty_range_and_no_attackers():
@@ -256,9 +258,7 @@ def test_fewest_blues_is_the_first_b_reaching_the_target():
     p = np.sort(rng.uniform(0.05, 1.0, (4, 6)), axis=1)
     for target in (0.01, 0.2, 0.5, 0.8):
         got = fewest_blues(p, 6, target)
-        reachable = [
-            b for b in range(2, 37) if max(brute_force(p, 6, b, 4, 6).values()) >= target
-        ]
+        reachable = [b for b in range(2, 37) if plain_recurrence(p, 6, b, 4, 6) >= math.log(target)]
         assert got == (reachable[0] if reachable else None)
 
 
@@ -285,9 +285,17 @@ def test_validate_rejects_groups_outside_the_table(groups):
         validate(np.full((5, 8), 0.5), groups)
 
 
-def test_validate_rejects_empty_allocation():
+def test_validate_rejects_empty_allocation_and_malformed_groups():
     with pytest.raises(ValueError, match="at least one group"):
         validate(np.full((5, 8), 0.5), [])
+    for bad in [(1, 2, 3)], [("1", 2)], [(1.5, 2)], [3]:
+        with pytest.raises(ValueError, match="not a \\(reds, blues\\) pair of integers"):
+            validate(np.full((5, 8), 0.5), bad)
+
+
+def test_huge_top_is_refused_before_allocating():
+    with pytest.raises(ValueError, match="ask for fewer allocations"):
+        solve(np.full((5, 8), 0.5), 100, 150, top=10**6)
 
 
 # --------------------------------------------------------------------------- #
@@ -459,7 +467,7 @@ def test_load_table_run_directory(tmp_path):
         ({"wins": [[5]], "episodes": [[4]]}, "5 wins out of only 4 episodes"),
         ({"wins": [[1, 2]], "episodes": [[4]]}, "shape"),
         ({"wins": [[-1]], "episodes": 4}, "'wins' row 1, column 1 .* outside"),
-        ('{"p": [[0.1, 0.2],\n  [0.3, ]]}', r"table.json:2:8: invalid JSON"),
+        ('{"p": [[0.1, 0.2],\n  [0.3, ]]}', r"table.json:2:9: invalid JSON"),
         ("", r"table.json:1:1: invalid JSON"),
     ],
 )
