@@ -65,6 +65,7 @@ def _parser() -> Lark:
     return Lark(
         grammar_text(),
         parser="lalr",
+        lexer="basic",  # longest match: `letx` is one name, never `let x`
         strict=True,
         propagate_positions=True,
         maybe_placeholders=False,
@@ -203,15 +204,19 @@ def _number(tok: Token) -> A.Num:
 # ------------------------------------------------------------------ errors
 
 
-def _expected_words(expected) -> str:
+def _expected_words(expected, piece: str = "file") -> str:
     words = []
     expected = set(expected)
+    if "NAME" in expected:  # in an expression, `float` only starts the call float(x): "a name" says enough
+        expected.discard("PTYPE")
     ops = {t for t in expected if _literal_of(t) in {"+", "-", "*", "/", "%", "<", ">", "<=", ">=", "==", "!=", "and", "or", "."}}
     if len(ops) >= 6:
         expected -= ops
         words.append("an operator")
     for name in sorted(expected):
-        if name in _TOKEN_WORDS:
+        if name == "$END":
+            words.append(f"end of {piece}")
+        elif name in _TOKEN_WORDS:
             words.append(_TOKEN_WORDS[name])
         else:
             pattern = _literal_of(name)
@@ -265,7 +270,7 @@ def _syntax_diag(path: str, exc: UnexpectedInput, source: str, piece: str = "fil
         code = "syntax"
     elif isinstance(exc, UnexpectedEOF):
         line, col = _end_position(source)
-        msg = f"unexpected end of {piece}; expected {_expected_words(exc.expected)}"
+        msg = f"unexpected end of {piece}; expected {_expected_words(exc.expected, piece)}"
         code = "syntax"
     else:
         assert isinstance(exc, UnexpectedToken)
@@ -275,7 +280,7 @@ def _syntax_diag(path: str, exc: UnexpectedInput, source: str, piece: str = "fil
         else:
             line, col = tok.line, tok.column
         expected = exc.accepts or exc.expected
-        msg = f"unexpected {_describe_token(tok) if tok.type != '$END' else 'end of ' + piece}; expected {_expected_words(expected)}"
+        msg = f"unexpected {_describe_token(tok) if tok.type != '$END' else 'end of ' + piece}; expected {_expected_words(expected, piece)}"
         if tok.type != "$END" and str(tok) in _KEYWORDS and "NAME" in expected:
             notes = (f"'{tok}' is a keyword and cannot be used as a name",)
         code = "syntax"
@@ -379,7 +384,7 @@ def parse(text: str, path: str = "<string>") -> tuple[A.Module | None, list[Diag
     except UnexpectedInput as exc:
         return None, _recover(text, path, exc)
     depth = _tree_depth(tree)
-    if depth > 4 * MAX_DEPTH:
+    if depth > MAX_DEPTH:  # the generated Python nests about one level per level here; CPython allows 200
         return None, [Diagnostic(path, Span(1, 1, 1, 2), f"program nested too deeply ({depth} levels of syntax)", "too-deep")]
     with deep_recursion():
         try:
@@ -446,6 +451,7 @@ def _attach_comments(programs: list[A.Program], comments, path: str) -> A.Module
 
 _PROGRAM_START = re.compile(r"^[ \t]*(heuristic|attacker)\b", re.M)
 _STMT_START = re.compile(r"\b(param|draw|let|seek|move|steer)\b")
+_NAME_SLOT = re.compile(r"\b(param|draw|let)\s+\Z")  # a keyword right after these is a misused name, not a statement
 
 
 def _blank_outside(text: str, start: int, end: int) -> str:
@@ -483,7 +489,8 @@ def _recover(text: str, path: str, first: UnexpectedInput) -> list[Diagnostic]:
             err_line = d.span.line
         # statement-level: each statement after the error line, parsed on its own
         uncommented = _COMMENT_RE.sub(lambda m: " " * len(m.group(0)), text)
-        stmts = [m.start() for m in _STMT_START.finditer(uncommented, p0, p1)]
+        stmts = [m.start() for m in _STMT_START.finditer(uncommented, p0, p1)
+                 if not _NAME_SLOT.search(uncommented, max(p0, m.start() - 40), m.start())]  # `let seek = ...` is one statement
         for s0, s1 in zip(stmts, stmts[1:] + [p1]):
             s_line = text.count("\n", 0, s0) + 1
             if s_line <= err_line:

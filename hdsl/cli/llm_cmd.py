@@ -1,0 +1,473 @@
+"""``hdslc llm``: prompt-to-DSL -- build the prompt, ingest chat responses, generate through an endpoint, screen."""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import os
+import sys
+from pathlib import Path
+from typing import Any
+
+from hdsl.cli._common import EXIT_DIAGNOSTICS, EXIT_OK, EXIT_USAGE, UsageError, add_output_flags
+
+DESCRIPTION = """\
+Write new defender heuristics with a language model, safely.
+
+  prompt    print a self-contained prompt: the scenario, the language reference
+            (grammar, every builtin, every observation and field, the totality
+            rules) generated from the language itself, examples, and the task
+  ingest    take a pasted chat response, extract its code blocks, check each,
+            write the good ones (canonical form, provenance header) to a folder
+  generate  the same through an OpenAI-compatible endpoint (hosted, or a local
+            llama.cpp / vLLM / Ollama server), sending rejected candidates back
+            with their diagnostics for repair
+  screen    compile the accepted candidates next to the shipped library and
+            evaluate them on small cells
+
+What a model writes is only ever parsed, checked and compiled as hdsl: no text
+of a response reaches eval, exec, import or a shell.
+"""
+
+EPILOG = """\
+examples:
+  hdslc llm prompt --n 5 > prompt.md                 paste prompt.md into a chat
+  hdslc llm ingest reply.md --model gpt-4o           check the reply, keep the good ones
+  hdslc llm ingest reply.md --out cands --json       machine-readable summary
+  OPENAI_API_KEY=... hdslc llm generate --model gpt-4o-mini --n 5 --max-repairs 2
+  hdslc llm generate --model qwen2.5-coder --base-url http://127.0.0.1:8080/v1
+  hdslc llm screen llm_accepted --cells 1x1,2x2 --episodes 64
+  hdslc grammar --format gbnf > hdsl.gbnf            constrained decoding (llama.cpp)
+"""
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {v}")
+    return v
+
+
+def _count(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {v}")
+    return v
+
+
+def _seconds(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected seconds, got {text!r}") from None
+    if not (0 < v < 86400):
+        raise argparse.ArgumentTypeError(f"expected seconds in (0, 86400), got {text}")
+    return v
+
+
+def _delay(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected seconds, got {text!r}") from None
+    if not (0 <= v <= 3600):
+        raise argparse.ArgumentTypeError(f"expected seconds in [0, 3600], got {text}")
+    return v
+
+
+def add_parser(sub: Any) -> None:
+    p = sub.add_parser("llm", help="write heuristics with a language model: prompt, ingest, generate, screen",
+                       description=DESCRIPTION, epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sp = p.add_subparsers(dest="llm_command", metavar="SUBCOMMAND")
+
+    q = sp.add_parser("prompt", help="print the prompt", description="Print a self-contained prompt for a chat model.",
+                      epilog="examples:\n  hdslc llm prompt --n 3\n  hdslc llm prompt --examples chase circle my.hdsl\n"
+                             "  hdslc llm prompt --task 'Write one heuristic that guards the target at radius 0.3.'",
+                      formatter_class=argparse.RawDescriptionHelpFormatter)
+    q.add_argument("--task", metavar="TEXT", help="the task, instead of the default (propose N new strategies)")
+    q.add_argument("--n", type=_positive_int, default=5, metavar="N", help="how many strategies the default task asks for (default 5)")
+    q.add_argument("--examples", nargs="+", metavar="FILE", help="example .hdsl files or shipped heuristic names (default: chase predictive_interception zone_defense)")
+    add_output_flags(q)
+    q.set_defaults(func=run, llm_func=_prompt)
+
+    i = sp.add_parser("ingest", help="check a pasted chat response and keep the good heuristics",
+                      description="Extract every code block of a chat response (and unfenced `heuristic NAME { ... }` spans), "
+                                  "check each, and write the accepted ones to DIR as <name>.hdsl in canonical form with a "
+                                  "provenance header. Duplicates (by canonical form) of the shipped library, of DIR and of "
+                                  "earlier candidates are reported, not written. Exit 0 if at least one was accepted, 1 if none, 2 on IO/usage errors.",
+                      epilog="examples:\n  hdslc llm ingest reply.md\n  pbpaste | hdslc llm ingest - --model claude --out cands\n"
+                             "  hdslc llm ingest reply.md --dry-run --json",
+                      formatter_class=argparse.RawDescriptionHelpFormatter)
+    i.add_argument("response", metavar="RESPONSE_FILE", help="the chat response (markdown or text); - reads stdin")
+    i.add_argument("--out", metavar="DIR", default="llm_accepted", help="where accepted heuristics go (default ./llm_accepted)")
+    i.add_argument("--model", metavar="NAME", help="the model that wrote the response, for the provenance header")
+    i.add_argument("--dry-run", action="store_true", help="check and report, write nothing")
+    add_output_flags(i)
+    i.set_defaults(func=run, llm_func=_ingest)
+
+    g = sp.add_parser("generate", help="generate heuristics through an OpenAI-compatible endpoint, with repair",
+                      description="Send the prompt to POST {base_url}/chat/completions, ingest the answer, and send each rejected "
+                                  "candidate back with its diagnostics for repair, up to K rounds. Accepted files are written as "
+                                  "soon as they are accepted. Every request, response, diagnostic and decision goes to the run "
+                                  "log (JSON lines; the API key is redacted). Timeouts, 429 (Retry-After honoured), 5xx and "
+                                  "connection errors are retried with exponential backoff.",
+                      epilog="examples:\n  OPENAI_API_KEY=sk-... hdslc llm generate --model gpt-4o-mini --n 5\n"
+                             "  hdslc llm generate --model local --base-url http://127.0.0.1:8080/v1 --max-repairs 3\n"
+                             "  hdslc llm generate --model m --api-key-env MY_KEY --log run.jsonl --json",
+                      formatter_class=argparse.RawDescriptionHelpFormatter)
+    g.add_argument("--model", required=True, metavar="M", help="the model name the endpoint expects")
+    g.add_argument("--base-url", metavar="URL", default=None,
+                   help="the endpoint's base URL (default: $OPENAI_BASE_URL, else https://api.openai.com/v1)")
+    g.add_argument("--n", type=_positive_int, default=5, metavar="N", help="strategies to ask for (default 5)")
+    g.add_argument("--max-repairs", type=_count, default=2, metavar="K", help="repair rounds per rejected candidate (default 2)")
+    g.add_argument("--out", metavar="DIR", default="llm_accepted", help="where accepted heuristics go (default ./llm_accepted)")
+    g.add_argument("--log", metavar="FILE", help="the run log, JSON lines (default DIR/generate-<time>.jsonl)")
+    g.add_argument("--timeout", type=_seconds, default=120.0, metavar="S", help="seconds per request (default 120)")
+    g.add_argument("--api-key-env", metavar="VAR", default="OPENAI_API_KEY", help="environment variable holding the API key (default OPENAI_API_KEY; optional for local servers)")
+    g.add_argument("--temperature", type=float, default=0.7, metavar="T", help="sampling temperature (default 0.7)")
+    g.add_argument("--retries", type=_count, default=4, metavar="R", help="retries per request on timeouts, 429, 5xx, connection errors (default 4)")
+    g.add_argument("--retry-delay", type=_delay, default=1.0, metavar="S", help="first backoff delay, doubled each retry (default 1 s, at most 30 s)")
+    g.add_argument("--task", metavar="TEXT", help="the task, instead of the default")
+    g.add_argument("--examples", nargs="+", metavar="FILE", help="example .hdsl files or shipped heuristic names")
+    add_output_flags(g)
+    g.set_defaults(func=run, llm_func=_generate)
+
+    s = sp.add_parser("screen", help="compile accepted candidates next to the library and evaluate them on small cells",
+                      description="Check and compile every .hdsl in DIR together with the shipped heuristics, then evaluate each "
+                                  "program on small cells (REDSxBLUES, every blue running it with default parameters).",
+                      epilog="examples:\n  hdslc llm screen llm_accepted\n  hdslc llm screen cands --cells 1x1,2x2,3x4 --episodes 128 --json",
+                      formatter_class=argparse.RawDescriptionHelpFormatter)
+    s.add_argument("dir", metavar="DIR", help="the folder of accepted candidates")
+    s.add_argument("--cells", default="1x1,2x2", metavar="RxB,...", help="cells to evaluate, reds x blues (default 1x1,2x2)")
+    s.add_argument("--episodes", type=_positive_int, default=64, metavar="N", help="episodes per cell (default 64)")
+    s.add_argument("--seed", type=int, default=0, help="seed of the episodes (default 0)")
+    add_output_flags(s)
+    s.set_defaults(func=run, llm_func=_screen)
+
+    p.set_defaults(func=run, llm_func=None, _llm_parser=p)
+
+
+def run(args: argparse.Namespace, ui: Any) -> int:
+    if args.llm_func is None:
+        args._llm_parser.print_help(sys.stderr)
+        return EXIT_USAGE
+    return args.llm_func(args, ui)
+
+
+# ------------------------------------------------------------------ helpers
+
+
+def _examples(items):
+    from hdsl.runtime.llm.prompt import load_examples
+
+    try:
+        examples = load_examples(items)
+    except (OSError, UnicodeDecodeError) as exc:
+        name = getattr(exc, "filename", None) or (items[0] if items else "")
+        raise UsageError(f"cannot read example {name}: {getattr(exc, 'strerror', None) or exc}") from None
+    return examples
+
+
+def _check_examples(examples, ui) -> int | None:
+    """Examples must check: a broken example teaches the model a broken language."""
+    from hdsl.dsl.checker import check_source
+    from hdsl.dsl.diagnostics import render
+
+    bad = 0
+    for label, text in examples:
+        _, diags = check_source(text, label)
+        for d in diags:
+            ui.error(render(d, text))
+        bad += bool(diags)
+    if bad:
+        ui.error(f"hdslc llm: {bad} example{'s' * (bad != 1)} do not check; fix or drop them")
+        return EXIT_DIAGNOSTICS
+    return None
+
+
+def _text(value) -> Any:
+    from rich.text import Text
+
+    return Text("" if value is None else str(value))
+
+
+_STYLE = {"accepted": "green", "rejected": "red", "duplicate": "yellow", "ignored": "dim"}
+
+
+def _outcome_table(outcomes, title: str):
+    from rich.table import Table
+    from rich.text import Text
+
+    t = Table(title=title, title_justify="left")
+    t.add_column("#", justify="right", no_wrap=True)
+    t.add_column("where")
+    t.add_column("name", no_wrap=True)
+    t.add_column("status", no_wrap=True)
+    t.add_column("detail", overflow="fold")
+    for o in outcomes:
+        detail = o.path if o.status == "accepted" and o.path else o.reason
+        if o.renamed_from and o.path:
+            detail = f"{o.path} (renamed from '{o.renamed_from}')"
+        rnd = f" (repair {o.round} of #{o.repair_of})" if o.repair_of is not None else f" (round {o.round})" if o.round else ""
+        t.add_row(str(o.candidate.index) if o.repair_of is None else f"#{o.repair_of}.{o.round}", _text(o.candidate.where() + rnd), _text(o.name or ""),
+                  Text(o.status, style=_STYLE.get(o.status, "")), _text(detail))
+    return t
+
+
+def _counts_line(counts: dict) -> str:
+    return ", ".join(f"{v} {k}" for k, v in counts.items())
+
+
+# ------------------------------------------------------------------ prompt
+
+
+def _prompt(args, ui) -> int:
+    from hdsl.runtime.llm.prompt import build_prompt
+
+    examples = _examples(args.examples)
+    bad = _check_examples(examples, ui)
+    if bad is not None:
+        return bad
+    text = build_prompt(task=args.task, n=args.n, examples=examples)
+    if ui.json:
+        ui.emit_json({"prompt": text, "n": args.n, "examples": [label for label, _ in examples], "chars": len(text)})
+    else:
+        ui.out(text)
+    return EXIT_OK
+
+
+# ------------------------------------------------------------------ ingest
+
+
+def _read_response(path: str) -> tuple[str, str, list[str]]:
+    """(text, label, warnings). Reads at most a little over the size limit."""
+    from hdsl.runtime.llm.ingest import MAX_RESPONSE_CHARS
+
+    limit = MAX_RESPONSE_CHARS * 4 + 4  # UTF-8: at most 4 bytes a character
+    warnings = []
+    try:
+        if path == "-":
+            data = sys.stdin.buffer.read(limit + 1)
+            label = "<stdin>"
+        else:
+            with open(path, "rb") as fh:
+                data = fh.read(limit + 1)
+            label = path
+    except OSError as exc:
+        raise UsageError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        text = data.decode("utf-8", "replace")
+        if len(data) <= limit:  # (a file cut at the limit may end inside a character: it is refused anyway)
+            warnings.append(f"{label}: not valid UTF-8 (first bad byte at offset {exc.start}); bad bytes were replaced by U+FFFD")
+    # more than `limit` bytes decode to more than MAX_RESPONSE_CHARS characters: ingest refuses it
+    return text, label, warnings
+
+
+def _ingester(out: str, source: str, model: str | None, extra=(), dry_run: bool = False):
+    from hdsl.runtime.llm.ingest import DedupIndex, Ingester, Provenance
+
+    out_dir = Path(out)
+    if dry_run:  # deduplicate against DIR as usual, write nothing
+        return Ingester(None, Provenance(source, model, extra=tuple(extra)), DedupIndex.for_dir(out_dir))
+    if out_dir is not None:
+        if out_dir.exists() and not out_dir.is_dir():
+            raise UsageError(f"{out_dir}: not a directory")
+        try:
+            out_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise UsageError(f"{out_dir}: cannot create: {exc.strerror or exc}") from None
+    return Ingester(out_dir, Provenance(source, model, extra=tuple(extra)))
+
+
+def _report_outcomes(ui, outcomes, title: str, extra_json: dict) -> int:
+    from hdsl.runtime.llm.ingest import summarize
+
+    counts = summarize(outcomes)
+    if ui.json:
+        ui.emit_json({**extra_json, "counts": counts, "candidates": [o.to_json() for o in outcomes]})
+    else:
+        ui.table(_outcome_table(outcomes, title))
+        if not ui.quiet:
+            for o in outcomes:
+                if o.status == "rejected" and o.rendered:
+                    ui.error(o.rendered)
+        if not ui.quiet or not counts["accepted"]:
+            (ui.out if counts["accepted"] else ui.error)(_counts_line(counts))
+    return EXIT_OK if counts["accepted"] else EXIT_DIAGNOSTICS
+
+
+def _ingest(args, ui) -> int:
+    text, label, warnings = _read_response(args.response)
+    for w in warnings:
+        ui.error(f"warning: {w}")
+    ing = _ingester(args.out, label, args.model, dry_run=args.dry_run)
+    try:
+        outcomes = ing.ingest_text(text, label)
+    except OSError as exc:
+        raise UsageError(f"{args.out}: cannot write: {exc.strerror or exc}") from None
+    return _report_outcomes(ui, outcomes, f"candidates in {label}", {"source": label, "out": None if args.dry_run else args.out, "model": args.model})
+
+
+# ------------------------------------------------------------------ generate
+
+
+def _generate(args, ui) -> int:
+    from hdsl.runtime.llm.client import DEFAULT_BASE_URL, ChatClient, RetryPolicy, check_base_url
+    from hdsl.runtime.llm.generate import generate
+    from hdsl.runtime.llm.prompt import build_prompt
+    from hdsl.runtime.llm.runlog import RunLog
+
+    base_url = args.base_url or os.environ.get("OPENAI_BASE_URL") or DEFAULT_BASE_URL
+    try:
+        base_url = check_base_url(base_url)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    api_key = os.environ.get(args.api_key_env) or None
+    if api_key is None and "api.openai.com" in base_url:
+        raise UsageError(f"no API key: set ${args.api_key_env} (or --api-key-env VAR), or give --base-url of a local server")
+    examples = _examples(args.examples)
+    bad = _check_examples(examples, ui)
+    if bad is not None:
+        return bad
+    prompt = build_prompt(task=args.task, n=args.n, examples=examples)
+    stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+    ing = _ingester(args.out, f"{base_url} chat", args.model, extra=[("run", stamp)])
+    log_path = Path(args.log) if args.log else Path(args.out) / f"generate-{stamp}.jsonl"
+    try:
+        log = RunLog(log_path, secrets=(api_key,) if api_key else ())
+    except OSError as exc:
+        raise UsageError(f"{log_path}: cannot write the run log: {exc.strerror or exc}") from None
+
+    def on_event(e: dict) -> None:
+        log(e)
+        if ui.json or ui.quiet:
+            return
+        kind = e.get("event")
+        if kind == "request":
+            ui.info(f"→ request (attempt {e['attempt']}) to {e['url']}")
+        elif kind == "retry":
+            ui.error(f"  {e['kind']}: {e['message']}; retrying in {e['delay_s']:.3g} s")
+        elif kind == "error":
+            ui.error(f"  request failed: {e['message']}")
+        elif kind == "response":
+            ui.info(f"← reply in {e['seconds']:.3g} s ({len(e.get('content') or '')} characters)")
+        elif kind == "candidate":
+            ui.info(f"  candidate {e['candidate']}{' (repair ' + str(e['round']) + ')' if e['round'] else ''}: {e['status']}"
+                    f"{' ' + e['name'] if e.get('name') else ''}")
+
+    retry = RetryPolicy(retries=args.retries, base_delay=args.retry_delay)
+    client = ChatClient(base_url, args.model, api_key=api_key, timeout=args.timeout, temperature=args.temperature,
+                        retry=retry, on_event=on_event)
+    log({"event": "run-start", "base_url": base_url, "model": args.model, "n": args.n, "max_repairs": args.max_repairs,
+         "timeout": args.timeout, "temperature": args.temperature, "retries": args.retries, "out": args.out,
+         "api_key_env": args.api_key_env, "key_given": bool(api_key), "prompt": prompt})
+    try:
+        report = generate(client, ing, prompt, n=args.n, max_repairs=args.max_repairs, source=f"{base_url} chat", log=log)
+    except OSError as exc:
+        log({"event": "run-end", "error": str(exc)})
+        raise UsageError(f"{args.out}: cannot write: {exc.strerror or exc}") from None
+    except KeyboardInterrupt:
+        log({"event": "run-end", "error": "interrupted"})  # files accepted so far are already written
+        raise
+    else:
+        summary = report.summary()
+        log({"event": "run-end", **summary, "lineages": [ln.to_json() for ln in report.lineages], "errors_detail": report.errors})
+    finally:
+        log.close()
+
+    accepted = bool(report.accepted)
+    if ui.json:
+        ui.emit_json({"summary": summary, "log": str(log_path), "lineages": [ln.to_json() for ln in report.lineages],
+                      "errors": report.errors, "candidates": [o.to_json() for o in report.outcomes]})
+    else:
+        ui.table(_outcome_table(report.outcomes, f"candidates from {args.model}"))
+        if not ui.quiet:
+            for ln in report.lineages:
+                if ln.final == "rejected" and ln.first.rendered:
+                    ui.error(ln.first.rendered)
+        line = (f"{summary['candidates']} candidates: {summary['accepted_first_time']} accepted first time, "
+                f"{summary['accepted_after_repair']} after repair, {summary['duplicates']} duplicates, "
+                f"{summary['still_rejected']} rejected; {summary['requests']} requests, {summary['errors']} failed; log: {log_path}")
+        if not ui.quiet or not accepted:
+            (ui.out if accepted else ui.error)(line)
+    if accepted:
+        return EXIT_OK
+    if report.errors and not report.lineages:
+        ui.error(f"hdslc llm generate: error: {report.errors[-1]['message']}")
+        return EXIT_USAGE
+    return EXIT_DIAGNOSTICS
+
+
+# ------------------------------------------------------------------ screen
+
+
+def _screen(args, ui) -> int:
+    from hdsl.runtime.llm.screen import SimulatorUnavailable, build_screen_table, parse_cells, screen_candidates
+
+    try:
+        cells = parse_cells(args.cells)
+    except ValueError as exc:
+        raise UsageError(f"--cells: {exc}") from None
+    directory = Path(args.dir)
+    if not directory.is_dir():
+        raise UsageError(f"{directory}: no such directory")
+    build = build_screen_table(directory)
+    files = [f.to_json() for f in build.files]
+    bad_files = [f for f in build.files if f.status != "ok"]
+    result: dict = {"dir": str(directory), "files": files, "cells": [f"{r}x{b}" for r, b in cells], "episodes": args.episodes, "seed": args.seed}
+
+    if not ui.json:
+        from rich.table import Table
+        from rich.text import Text
+
+        t = Table(title=f"candidates in {directory}", title_justify="left")
+        t.add_column("file")
+        t.add_column("programs")
+        t.add_column("status")
+        t.add_column("detail")
+        for f in build.files:
+            t.add_row(_text(f.path), _text(", ".join(f.names)), Text(f.status, style="green" if f.status == "ok" else "red"), _text(f.detail))
+        ui.table(t)
+        if not ui.quiet:
+            for f in bad_files:
+                if f.rendered:
+                    ui.error(f.rendered)
+        if not build.files:
+            ui.info(f"{directory}: no .hdsl candidates; screening the shipped library alone")
+
+    if build.table is None:
+        if ui.json:
+            ui.emit_json({**result, "error": build.error})
+        ui.error(f"hdslc llm screen: error: {build.error}")
+        return EXIT_DIAGNOSTICS
+    try:
+        rows = screen_candidates(build.table, cells, args.episodes, args.seed, build.candidates)
+    except SimulatorUnavailable as exc:
+        if ui.json:
+            ui.emit_json({**result, "compiled": list(build.table.names), "simulator": "unavailable", "error": str(exc)})
+        ui.error(f"hdslc llm screen: {exc}")
+        return EXIT_USAGE
+    result["rows"] = [{"name": r.name, "origin": r.origin, "win_rates": dict(zip(result["cells"], r.win_rates))} for r in rows]
+    if ui.json:
+        ui.emit_json(result)
+    else:
+        from rich.table import Table
+        from rich.text import Text
+
+        t = Table(title=f"win rate, {args.episodes} episodes per cell, seed {args.seed}", title_justify="left")
+        t.add_column("heuristic")
+        t.add_column("origin")
+        for c in result["cells"]:
+            t.add_column(c, justify="right")
+        for r in sorted(rows, key=lambda r: -sum(r.win_rates)):
+            t.add_row(_text(r.name), Text(r.origin, style="cyan" if r.origin == "candidate" else ""), *(f"{w:.3f}" for w in r.win_rates))
+        ui.table(t)
+    return EXIT_DIAGNOSTICS if bad_files else EXIT_OK
