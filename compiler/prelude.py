@@ -229,7 +229,7 @@ def _vec(x, y):
 
 
 def _norm(v):
-    return _fin(jnp.sqrt(v[0] * v[0] + v[1] * v[1]))
+    return jnp.sqrt(v[0] * v[0] + v[1] * v[1])
 
 
 def _unit(v):
@@ -240,11 +240,11 @@ def _unit(v):
 
 
 def _dot(a, b):
-    return _fin(a[0] * b[0] + a[1] * b[1])
+    return a[0] * b[0] + a[1] * b[1]
 
 
 def _cross(a, b):
-    return _fin(a[0] * b[1] - a[1] * b[0])
+    return a[0] * b[1] - a[1] * b[0]
 
 
 def _dist(a, b):
@@ -288,20 +288,44 @@ def _null_agent(target):
     return Agent(target, jnp.zeros(2, jnp.float32), z, z, jnp.bool_(False), jnp.int32(-1), z)
 
 
-def _pick(s: AgentSet, idx, valid, target) -> Agent:
-    a = Agent(s.pos[idx], s.vel[idx], s.heading[idx], s.speed[idx], s.alive[idx], s.index[idx], s.max_speed[idx])
+def _take_hot(x, hot):
+    """The row of x where the one-hot mask `hot` is true (zeros if none): a masked
+    sum, which XLA fuses, rather than a gather, which it does not."""
+    m = hot.reshape(hot.shape + (1,) * (x.ndim - 1))
+    if x.dtype == jnp.bool_:
+        return jnp.any(m & x, axis=0)
+    return jnp.sum(jnp.where(m, x, jnp.zeros_like(x)), axis=0)
+
+
+def _pick_hot(s: AgentSet, hot, valid, target) -> Agent:
+    a = Agent(*(_take_hot(x, hot) for x in s))
     return _select(valid, a, _null_agent(target))
 
 
+def _pick(s: AgentSet, idx, valid, target) -> Agent:
+    return _pick_hot(s, jnp.arange(s.alive.shape[0]) == idx, valid, target)
+
+
 def _select(c, a, b):
-    """Branch-free `if c then a else b` for any value (scalars, vectors, agents, sets)."""
+    """Branch-free `if c then a else b` for any value (scalars, vectors, agents, sets).
+
+    Agents reach here as different records (self, `it`, a reduction's result):
+    both sides are recast to one record first; sets of different sizes (say
+    team and reds) are padded with non-member rows to the larger size."""
+    if hasattr(a, "alive") and (type(a) is not type(b) or jnp.shape(a.alive) != jnp.shape(b.alive)):
+        rec = AgentSet if jnp.ndim(a.alive) == 1 else Agent
+        a, b = (rec(*(getattr(x, f) for f in rec._fields)) for x in (a, b))
+        if rec is AgentSet:
+            k = max(a.alive.shape[0], b.alive.shape[0])
+            a, b = (AgentSet(*[jnp.concatenate([x, jnp.zeros((k - x.shape[0],) + x.shape[1:], x.dtype)]) for x in s]) for s in (a, b))
     return jax.tree_util.tree_map(lambda x, y: jnp.where(c, x, y), a, b)
 
 
 def _argmin(s: AgentSet, key, target) -> Agent:
     k = jnp.where(s.alive, key, _BIG)
-    idx = jnp.argmin(k)
-    return _pick(s, idx, jnp.any(s.alive), target)
+    ids = jnp.arange(k.shape[0], dtype=jnp.int32)
+    idx = jnp.min(jnp.where(s.alive & (k == jnp.min(k)), ids, k.shape[0]))  # the first member at the minimum
+    return _pick_hot(s, ids == idx, idx < k.shape[0], target)
 
 
 def _argmax(s: AgentSet, key, target) -> Agent:
@@ -315,11 +339,15 @@ def _nearest(s: AgentSet, p, target) -> Agent:
 
 def _rank(s: AgentSet, k, key, target) -> Agent:
     """The k-th member by ascending key (0-based); k is clipped to the members."""
+    # Sort-free (XLA's CPU sort is slow for tiny rows): a member's rank is the
+    # number of members before it in (key, index) order.
     keyed = jnp.where(s.alive, key, _BIG)
-    order = jnp.argsort(keyed, stable=True)
+    ids = jnp.arange(keyed.shape[0], dtype=jnp.int32)
+    before = (keyed[None, :] < keyed[:, None]) | ((keyed[None, :] == keyed[:, None]) & (ids[None, :] < ids[:, None]))
+    rank = jnp.sum((before & s.alive[None, :]).astype(jnp.int32), axis=1)
     n = jnp.sum(s.alive.astype(jnp.int32))
     kk = jnp.clip(k, 0, jnp.maximum(n - 1, 0))
-    return _pick(s, order[kk], n > 0, target)
+    return _pick_hot(s, s.alive & (rank == kk), n > 0, target)
 
 
 def _count(s: AgentSet):
@@ -432,9 +460,10 @@ def _dispatch(programs, key, ekey, view: TeamView, hid, ig, fg) -> Intent:
         outs = [p(obs, igi, fgi, k, ek) for p in programs]
         if len(outs) == 1:
             return outs[0]
-        kinds = jnp.stack([o[0] for o in outs])
-        vecs = jnp.stack([o[1] for o in outs])
-        return kinds[h], vecs[h]
+        hot = jnp.arange(len(outs)) == h  # one-hot select: fused, no gather
+        kind = jnp.sum(jnp.where(hot, jnp.stack([o[0] for o in outs]), 0))
+        vec = jnp.sum(jnp.where(hot[:, None], jnp.stack([o[1] for o in outs]), 0.0), axis=0)
+        return kind, vec
 
     kind, vec = jax.vmap(one)(jnp.arange(n, dtype=jnp.int32), hid, ig, fg)
     return Intent(kind, vec)

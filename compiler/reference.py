@@ -59,7 +59,8 @@ class _Interp:
                     ni += 1
                 else:
                     u = min(max(float(fg[nf]), 0.0), 1.0)
-                    self.env[d.name] = f32(f32(d.lo.value) + (f32(d.hi.value) - f32(d.lo.value)) * f32(u))
+                    # as compiled: _param_float(gene, lo, hi) with Python-float bounds, so hi - lo is rounded once
+                    self.env[d.name] = f32(f32(d.lo.value) + f32(float(d.hi.value) - float(d.lo.value)) * f32(u))
                     nf += 1
             elif isinstance(d, A.Draw):
                 self.in_draw = True
@@ -104,6 +105,11 @@ class _Interp:
             return self.binary(e)
         if isinstance(e, A.If):
             c, a, b = self.eval(e.cond), self.eval(e.then), self.eval(e.else_)  # both sides, as compiled
+            if self.cp.type_of(e) == T.AGENT:  # self in one branch: compare as plain agents
+                a, b = (Agent(*x[:len(Agent._fields)]) if isinstance(x, Me) else x for x in (a, b))
+            if isinstance(a, AgentSet) and len(a.alive) != len(b.alive):  # pad with non-members
+                k = max(len(a.alive), len(b.alive))
+                a, b = (AgentSet(*[np.concatenate([x, np.zeros((k - len(x),) + x.shape[1:], x.dtype)]) for x in s]) for s in (a, b))
             if isinstance(a, tuple):
                 return type(a)(*[np.where(c, x, y) for x, y in zip(a, b)])
             result = a if bool(c) else b

@@ -119,7 +119,7 @@ def vec(x, y):
 def norm(v):
     v = _f(v)
     with np.errstate(all="ignore"):
-        return _fin(np.sqrt(v[0] * v[0] + v[1] * v[1]))
+        return _f(np.sqrt(v[0] * v[0] + v[1] * v[1]))
 
 
 def unit(v):
@@ -130,13 +130,13 @@ def unit(v):
 def dot(a, b):
     a, b = _f(a), _f(b)
     with np.errstate(all="ignore"):
-        return _fin(a[0] * b[0] + a[1] * b[1])
+        return _f(a[0] * b[0] + a[1] * b[1])
 
 
 def cross(a, b):
     a, b = _f(a), _f(b)
     with np.errstate(all="ignore"):
-        return _fin(a[0] * b[1] - a[1] * b[0])
+        return _f(a[0] * b[1] - a[1] * b[0])
 
 
 def dist(a, b):

@@ -15,7 +15,7 @@ from hdsl.dsl.ops import BINARY_SIGS, OPS, UNARY_SIGS, Op, Sig
 from hdsl.dsl.types import CONSTANTS, OBSERVATIONS, SPAWN_FIELDS, Each, T, assignable, fields_of, unify
 
 MAX_INT_RANGE = 1_000_000
-KEYWORD_LIKE_PYTHON = {"return", "def", "import", "lambda", "np", "numpy", "math", "jnp", "jax", "print", "len", "range", "self_pos"}
+MAX_EACH_DEPTH = 32  # per-element arguments inside per-element arguments (Python allows 100 indentation levels)
 
 
 @dataclass
@@ -173,6 +173,9 @@ class _Checker:
             t = self.expr(e.operand)
             if t == T.ERROR:
                 return T.ERROR
+            for operand, result in UNARY_SIGS[e.op.value]:  # an exact match first: -1 is an int
+                if t == operand:
+                    return result
             for operand, result in UNARY_SIGS[e.op.value]:
                 if assignable(t, operand):
                     return result
@@ -227,7 +230,8 @@ class _Checker:
             return T.ERROR
         other_kind = "attacker" if self.kind == "heuristic" else "heuristic"
         if e.id in OBSERVATIONS[other_kind]:
-            self.error(e.span, f"'{e.id}' is not visible in a {self.kind} (only in an {other_kind})", "name-defined")
+            article = {"heuristic": "a heuristic", "attacker": "an attacker"}
+            self.error(e.span, f"'{e.id}' is not visible in {article[self.kind]} (only in {article[other_kind]})", "name-defined")
             return T.ERROR
         candidates = list(self.scope) + (["it"] if self.it_stack else [])
         suggestion = did_you_mean(e.id, candidates)
@@ -298,6 +302,9 @@ class _Checker:
                 if arg_types and arg_types[0] not in (T.SET, T.ERROR):
                     self.error(e.args[0].span, f"argument 'set' of {op.name}() must be agent set, got {arg_types[0]}", "arg-type",
                                f"signature: {op.signature_text()}")
+                    return T.ERROR
+                if len(self.it_stack) >= MAX_EACH_DEPTH:  # each level is a nested function in the generated code
+                    self.error(a.span, f"per-element arguments nested too deeply (more than {MAX_EACH_DEPTH} levels)", "too-deep")
                     return T.ERROR
                 self.it_stack.append(T.AGENT)
                 arg_types.append(self.expr(a))

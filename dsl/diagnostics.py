@@ -77,9 +77,9 @@ def render(diag: Diagnostic, source: str | None) -> str:
     """The header, then the offending source line and a ``^~~~`` marker."""
     out = [diag.header()]
     if source is not None:
-        lines = source.splitlines()
+        lines = source.split("\n")  # as the parser counts lines: \f, \v, \r, U+2028 ... do not end one
         if 1 <= diag.span.line <= len(lines):
-            text = lines[diag.span.line - 1].replace("\t", " ").replace("\0", " ")
+            text = lines[diag.span.line - 1].rstrip("\r").replace("\t", " ").replace("\0", " ")
             col = diag.span.col - 1
             start = 0
             if len(text) > _MAX_SHOWN_LINE:  # show a window around the column

@@ -141,5 +141,5 @@ UNARY_SIGS = {"-": [(F, F), (I, I), (V, V)], "not": [(B, B)]}
 OPERATOR_EDGES = {
     "/": "x / 0 = 0 (and v / 0 = vec(0, 0)); int / int is a float division",
     "%": "floored modulo, the sign of the divisor; x % 0 = 0",
-    "overflow": "float results that overflow saturate at +-1e30; outputs are clipped to +-1e6",
+    "overflow": "float arithmetic is IEEE float32; a quotient that would overflow saturates at +-1e30; every output is sanitised (NaN -> 0) and clipped to +-1e6 (steer to [-1, 1])",
 }

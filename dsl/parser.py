@@ -284,7 +284,8 @@ def _syntax_diag(path: str, exc: UnexpectedInput, source: str, piece: str = "fil
         if tok.type != "$END" and str(tok) in _KEYWORDS and "NAME" in expected:
             notes = (f"'{tok}' is a keyword and cannot be used as a name",)
         code = "syntax"
-    line_text = source.splitlines()[line - 1] if 0 < line <= len(source.splitlines()) else ""
+    source_lines = source.split("\n")
+    line_text = source_lines[line - 1] if 0 < line <= len(source_lines) else ""
     if _PYTHON_HINT.search(line_text):
         notes = notes + ("this looks like Python; an hdsl program is `heuristic NAME { ... }` with let/param/draw and one seek/move/steer",)
     width = 1
@@ -367,7 +368,7 @@ def decode(data: bytes, path: str) -> tuple[str | None, list[Diagnostic]]:
     except UnicodeDecodeError as exc:
         before = data[: exc.start]
         line = before.count(b"\n") + 1
-        col = len(before) - (before.rfind(b"\n") + 1) + 1
+        col = len(before[before.rfind(b"\n") + 1 :].decode("utf-8")) + 1  # in characters, like every column
         return None, [Diagnostic(path, Span.point(line, col), f"file is not valid UTF-8 (byte 0x{data[exc.start]:02x} at offset {exc.start})", "encoding")]
 
 
