@@ -63,8 +63,7 @@ class FakeBlueTable:
         radius = 0.1 + 0.5 * jnp.clip(fgenes[:, 0], 0.0, 1.0)
         orbit = (tangent + 4.0 * (radius - dist)[:, None] * radial) * view.max_speed
 
-        agent_keys = jax.vmap(lambda i: jax.random.fold_in(key, i))(jnp.arange(n))
-        turn = jax.vmap(lambda k: jax.random.uniform(k, (), jnp.float32, -1.0, 1.0))(agent_keys)
+        turn = jax.random.uniform(key, (n,), jnp.float32, -1.0, 1.0)
         jitter = jnp.stack([turn, jnp.ones_like(turn)], axis=-1)
 
         kinds = jnp.array([SEEK, SEEK, MOVE, STEER], jnp.int32)
@@ -85,9 +84,10 @@ class FakeRedTable:
 
     def act(self, key, ekey, view: TeamView, hid, igenes, fgenes) -> Intent:
         n = view.pos.shape[0]
-        agent = jax.vmap(lambda i: jax.random.fold_in(ekey, i))(jnp.arange(n))
-        amp = jax.vmap(lambda k: jax.random.uniform(jax.random.fold_in(k, 0), (), jnp.float32, -0.2, 0.2))(agent)
-        freq = jax.vmap(lambda k: jax.random.uniform(jax.random.fold_in(k, 1), (), jnp.float32, 1.0, 4.0))(agent)
+        # One draw per agent and episode: the same ekey every step gives the same numbers.
+        u = jax.random.uniform(ekey, (n, 2), jnp.float32)
+        amp = -0.2 + 0.4 * u[:, 0]
+        freq = 1.0 + 3.0 * u[:, 1]
         to_target = view.target[None, :] - view.pos
         d = jnp.sqrt(jnp.sum(to_target * to_target, axis=-1))
         u = to_target / jnp.maximum(d, 1e-9)[:, None]
@@ -142,8 +142,25 @@ def seek_2v3():
     return seek_team(3, 2)
 
 
-@pytest.fixture(scope="session")
-def still_tables() -> Tables:
-    """Both teams fly straight on (steer 0, 0): for hand-made states."""
-    return Tables(ConstantTable(), ConstantTable())
+_CONSTANT_TABLES: dict = {}
 
+
+@pytest.fixture(scope="session")
+def constant_tables():
+    """A factory: constant_tables(blue=(kind, vec), red=(kind, vec)) -> Tables whose
+    programs always return that intent. The same arguments give the same object,
+    so jitted functions taking the tables as a static argument compile once."""
+
+    def make(blue=(STEER, (0.0, 0.0)), red=(STEER, (0.0, 0.0))) -> Tables:
+        key = (blue[0], tuple(blue[1]), red[0], tuple(red[1]))
+        if key not in _CONSTANT_TABLES:
+            _CONSTANT_TABLES[key] = Tables(ConstantTable(*blue), ConstantTable(*red))
+        return _CONSTANT_TABLES[key]
+
+    return make
+
+
+@pytest.fixture(scope="session")
+def make_seek_team():
+    """The `seek_team(n_blues, n_reds, warehouses=None)` builder."""
+    return seek_team

@@ -1,0 +1,1 @@
+"""Simulator, controller, GA, DP, assembly, refinement, pipeline, storage and reports."""

@@ -1,0 +1,678 @@
+"""The batched engagement simulator, in pure functional JAX.
+
+The model (paper, supplementary "Formal Problem Definition"; constants in
+`SimConfig`; the full write-up is docs/simulator.md):
+
+* Every agent is (pos, heading θ, speed v, alive). Each step, each living agent's
+  program returns an `Intent`; the controller turns it into (turn, accel) in
+  [-1, 1]^2, and   θ += ω_max·turn·dt;  v = clip(v + accel·dt, v_min, v_max);
+  pos += v·(cos θ, sin θ)·dt   (new v, new θ). Dead agents never move or act.
+* Collisions, after every living agent has moved (simultaneous, symmetric):
+  every red within blue_radius + red_radius of a living blue dies, and every blue
+  within reach of a living red dies (so a blue touching two reds takes both down);
+  a red within red_radius + target_radius of the target destroys it and dies.
+  `SimConfig.collision_order` says which check comes first (default: blue-red).
+* The episode ends when the target is hit, all reds are dead, all blues are dead,
+  or t >= t_max steps. Several at once: the cause is the first of
+  TARGET_HIT > REDS_DESTROYED > BLUES_DESTROYED > TIMEOUT, so blue wins
+  (payoff 1) exactly when the cause is REDS_DESTROYED: every red dead, target up.
+
+Layers (STYLE.md): `reset` / `step` (one episode, one step), `run_episode`
+(`lax.while_loop` until done), `run_batch` (many episode keys) and
+`evaluate_population` (many chromosomes x shared episode keys: common random
+numbers). The last two run on a pool of `chunk` episode slots: slots step
+together in blocks of `block` steps, and after each block every slot whose
+episode has ended is refilled with the next episode of the work list, so a
+finished episode costs nothing but the rest of its block, and memory is bounded
+by the pool size. The work list is spread over all local devices.
+
+Keys: every episode has its own key, `episode_keys(key, E)[e] = fold_in(key, e)`
+(so episode e is the same episode whatever E is). `reset` and `step` both take
+that episode key. It splits (once, `split_episode_key`) into five: the reds'
+launch key, the blues' launch key, a step root (step t gives the blue table
+fold_in(root, 2t) and the red table fold_in(root, 2t + 1)), and one per-episode
+key per team (the tables' `ekey`, the same at every step). Keys are never stored
+in the state. Same key, same chromosome => same result,
+whatever the batch, the pool size or the number of devices.
+"""
+
+from __future__ import annotations
+
+import enum
+import functools
+import math
+from dataclasses import dataclass, replace
+from functools import partial
+from pathlib import Path
+from typing import Any, Protocol
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+from jax.sharding import Mesh, PartitionSpec
+
+from hdsl.compiler.prelude import Intent, TeamView
+from hdsl.runtime.chromosome import (
+    Chromosome, assign_red_groups, default_genes, homogeneous_team, population_size, squad_slots, stack, take,
+    validate,
+)
+from hdsl.runtime.config import SimConfig
+from hdsl.runtime.controller import apply_action, to_action
+
+_TWO_PI = 2.0 * math.pi
+
+
+class Cause(enum.IntEnum):
+    """Why an episode ended (priority when several hold at once: 2 > 1 > 3 > 4)."""
+
+    RUNNING = 0
+    REDS_DESTROYED = 1  # every red is dead and the target stands: blue wins
+    TARGET_HIT = 2  # a red reached the target
+    BLUES_DESTROYED = 3  # every blue is dead (and some red lives)
+    TIMEOUT = 4  # t reached t_max
+
+
+class HeuristicTableLike(Protocol):
+    """The part of `hdsl.compiler.table.HeuristicTable` the simulator uses."""
+
+    names: tuple[str, ...]
+    n_int: int
+    n_float: int
+    hash: str
+
+    def act(self, key, ekey, view: TeamView, hid, igenes, fgenes) -> Intent: ...
+
+
+def _static_key(table):
+    """How a table takes part in Tables' hash and equality: itself when hashable (a
+    HeuristicTable compares by content hash), else its identity."""
+    try:
+        hash(table)
+    except TypeError:
+        return ("id", id(table))
+    return table
+
+
+class Tables:
+    """The two policies of an engagement: the blue heuristic table and the red
+    (attacker) table. A static argument under jit, never traced: two Tables are
+    equal when their tables are (a HeuristicTable compares by its content hash;
+    an object without a hash, by identity), so equal tables reuse compiled code."""
+
+    __slots__ = ("blue", "red")
+
+    def __init__(self, blue: HeuristicTableLike, red: HeuristicTableLike):
+        self.blue = blue
+        self.red = red
+
+    def _key(self):
+        return (_static_key(self.blue), _static_key(self.red))
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, Tables) and self._key() == other._key()
+
+    def __hash__(self) -> int:
+        return hash(self._key())
+
+    def __repr__(self) -> str:
+        return f"Tables(blue={getattr(self.blue, 'names', '?')}, red={getattr(self.red, 'names', '?')})"
+
+
+# ---------------------------------------------------------------- pytrees
+
+
+def _pytree(cls):
+    return jax.tree_util.register_dataclass(dataclass(frozen=True)(cls))
+
+
+@_pytree
+class Team:
+    """One side's agents. K = team size (N blues or R reds)."""
+
+    pos: jax.Array  # (K, 2) float32
+    heading: jax.Array  # (K,) float32, in [-π, π)
+    speed: jax.Array  # (K,) float32
+    alive: jax.Array  # (K,) bool
+    # per-episode constants
+    spawn_pos: jax.Array  # (K, 2) float32
+    spawn_heading: jax.Array  # (K,) float32
+    squad: jax.Array  # (K,) int32: blue sub-team / the group a red is allocated to
+    slot: jax.Array  # (K,) int32: index within the squad
+    squad_size: jax.Array  # (K,) int32: size of the squad
+
+
+@_pytree
+class Attackers:
+    """What every red runs: its attacker program and that program's genes."""
+
+    hid: jax.Array  # (R,) int32: program index in the red table
+    igenes: jax.Array  # (R, n_int_red) int32
+    fgenes: jax.Array  # (R, n_float_red) float32
+
+
+@_pytree
+class State:
+    """One episode. Stepping a finished episode (done) returns it unchanged."""
+
+    blue: Team  # N agents
+    red: Team  # R agents
+    attackers: Attackers  # per-episode constant
+    target_alive: jax.Array  # () bool
+    t: jax.Array  # () int32: steps taken
+    done: jax.Array  # () bool
+    cause: jax.Array  # () int32: a Cause; RUNNING until done
+    reds_destroyed: jax.Array  # () int32: reds killed by blues (not counting one that hit the target)
+
+
+@_pytree
+class Outcome:
+    """How one episode ended (leaves gain leading axes in a batch: (E,), (P, E))."""
+
+    win: jax.Array  # () bool: every red dead and the target standing (cause == REDS_DESTROYED)
+    steps: jax.Array  # () int32: the step at which the episode ended
+    cause: jax.Array  # () int32: a Cause
+    reds_destroyed: jax.Array  # () int32: reds killed by blues
+    blues_lost: jax.Array  # () int32: blues dead at the end
+
+
+@_pytree
+class Evaluation:
+    """A population's results over shared episodes."""
+
+    outcomes: Outcome  # leaves (P, E)
+    win_rate: jax.Array  # (P,) float32: mean of outcomes.win over the E episodes
+
+
+# ---------------------------------------------------------------- keys
+
+
+def episode_keys(key: jax.Array, n_episodes: int) -> jax.Array:
+    """(E,) episode keys: key e is fold_in(key, e), independent of n_episodes."""
+    return jax.vmap(lambda e: jax.random.fold_in(key, e))(jnp.arange(n_episodes, dtype=jnp.uint32))
+
+
+@_pytree
+class EpisodeKeys:
+    """The keys one episode key splits into (one split, so none ever collides).
+
+    Derived once per episode by `split_episode_key`; loops carry them so that a
+    step costs one fold_in of keys, not a split of the episode key."""
+
+    red_launch: jax.Array  # () key: the reds' launch draws
+    blue_launch: jax.Array  # () key: the blues' launch draws
+    steps: jax.Array  # () key: step t's keys are fold_in(steps, 2t) (blue) and fold_in(steps, 2t + 1) (red)
+    blue: jax.Array  # () key: the blue table's per-episode key (ekey)
+    red: jax.Array  # () key: the red table's per-episode key (ekey)
+
+
+def split_episode_key(key: jax.Array) -> EpisodeKeys:
+    k = jax.random.split(key, 5)
+    return EpisodeKeys(red_launch=k[0], blue_launch=k[1], steps=k[2], blue=k[3], red=k[4])
+
+
+def _step_keys(keys: EpisodeKeys, t):
+    """(blue key, red key) of step t, from one batched fold_in."""
+    t = jnp.asarray(t, jnp.uint32)
+    k = jax.vmap(jax.random.fold_in, in_axes=(None, 0))(keys.steps, jnp.stack([2 * t, 2 * t + 1]))
+    return k[0], k[1]
+
+
+# ---------------------------------------------------------------- launch
+
+
+def _red_program_index(table: HeuristicTableLike, program: str | None) -> int:
+    """The index of config.red_program in the red table: by name, else by the stem
+    of an .hdsl path, else the table's only program; the first one if None."""
+    if program is None:
+        return 0
+    names = tuple(table.names)
+    if program in names:
+        return names.index(program)
+    stem = Path(program).stem if program.endswith(".hdsl") else None
+    if stem in names:
+        return names.index(stem)
+    if stem is not None and len(names) == 1:
+        return 0
+    raise ValueError(f"sim.red_program: {program!r} is not in the attacker table {names}")
+
+
+def default_attackers(n_reds: int, table: HeuristicTableLike, config: SimConfig) -> Attackers:
+    """Every red runs config.red_program (default: the table's first program) with
+    its declared parameter defaults (`default_genes`)."""
+    hid = _red_program_index(table, config.red_program)
+    ig, fg = default_genes(table, hid)
+    return Attackers(
+        hid=jnp.full((n_reds,), hid, jnp.int32),
+        igenes=jnp.broadcast_to(jnp.asarray(ig, jnp.int32), (n_reds, table.n_int)),
+        fgenes=jnp.broadcast_to(jnp.asarray(fg, jnp.float32), (n_reds, table.n_float)),
+    )
+
+
+def _wrap(a):
+    return jnp.mod(a + math.pi, _TWO_PI) - math.pi
+
+
+def reset(key: jax.Array, chromosome: Chromosome, tables: Tables, config: SimConfig,
+          attackers: Attackers | None = None) -> State:
+    """The state at launch of the episode with this (episode) key.
+
+    Reds: distance U[red_spawn_radius] from the target at a uniform bearing, speed
+    U[red_min_speed, red_max_speed], heading at the target; allocated to sub-teams
+    by `assign_red_groups` (bearing order, runs of chromosome.group_sizes).
+    Blues: at warehouses[warehouse mod W], speed blue_min_speed, uniform heading."""
+    n_reds, n_blues = chromosome.n_reds, chromosome.n_blues
+    if attackers is None:
+        attackers = default_attackers(n_reds, tables.red, config)
+    keys = split_episode_key(key)
+    target = jnp.asarray(config.target, jnp.float32)
+
+    # One draw per team: the reds' launch never depends on the blue team (nor on its size).
+    u = jax.random.uniform(keys.red_launch, (n_reds, 3), jnp.float32)
+    lo, hi = config.red_spawn_radius
+    bearing = _TWO_PI * u[:, 0]
+    radius = lo + (hi - lo) * u[:, 1]
+    red_pos = target + radius[:, None] * jnp.stack([jnp.cos(bearing), jnp.sin(bearing)], axis=-1)
+    red_heading = _wrap(bearing + math.pi)
+    red_speed = config.red_min_speed + (config.red_max_speed - config.red_min_speed) * u[:, 2]
+    group, slot, size = assign_red_groups(bearing, chromosome.group_sizes)
+    red = Team(red_pos, red_heading, red_speed, jnp.ones((n_reds,), bool),
+               red_pos, red_heading, group, slot, size)
+
+    houses = jnp.asarray(config.warehouses, jnp.float32)  # (W, 2)
+    blue_pos = houses[jnp.mod(chromosome.warehouse, houses.shape[0])]
+    blue_heading = _wrap(_TWO_PI * jax.random.uniform(keys.blue_launch, (n_blues,), jnp.float32))
+    blue_speed = jnp.full((n_blues,), config.blue_min_speed, jnp.float32)
+    b_slot, b_size = squad_slots(chromosome.squad)
+    blue = Team(blue_pos, blue_heading, blue_speed, jnp.ones((n_blues,), bool),
+                blue_pos, blue_heading, chromosome.squad, b_slot, b_size)
+
+    return State(blue=blue, red=red, attackers=attackers, target_alive=jnp.bool_(True),
+                 t=jnp.int32(0), done=jnp.bool_(False), cause=jnp.int32(Cause.RUNNING),
+                 reds_destroyed=jnp.int32(0))
+
+
+# ---------------------------------------------------------------- one step
+
+
+def _limits(config: SimConfig, side: str):
+    """(min_speed, max_speed, turn_rate) of a side, as float32 scalars."""
+    f = jnp.float32
+    if side == "blue":
+        return f(config.blue_min_speed), f(config.blue_max_speed), f(config.blue_turn_rate)
+    return f(config.red_min_speed), f(config.red_max_speed), f(config.red_turn_rate)
+
+
+def _velocity(team: Team):
+    return team.speed[:, None] * jnp.stack([jnp.cos(team.heading), jnp.sin(team.heading)], axis=-1)
+
+
+def team_view(state: State, side: str, config: SimConfig) -> TeamView:
+    """What `side` ("blue" or "red") sees: its own team, the other as foes."""
+    own, foe = (state.blue, state.red) if side == "blue" else (state.red, state.blue)
+    lo, hi, turn = _limits(config, side)
+    _, foe_hi, _ = _limits(config, "red" if side == "blue" else "blue")
+    dt = jnp.float32(config.dt)
+    return TeamView(
+        pos=own.pos, vel=_velocity(own), heading=own.heading, speed=own.speed, alive=own.alive,
+        spawn_pos=own.spawn_pos, spawn_heading=own.spawn_heading,
+        squad=own.squad, slot=own.slot, squad_size=own.squad_size,
+        min_speed=lo, max_speed=hi, turn_rate=turn,
+        foe_pos=foe.pos, foe_vel=_velocity(foe), foe_heading=foe.heading, foe_speed=foe.speed,
+        foe_alive=foe.alive, foe_group=foe.squad, foe_max_speed=foe_hi,
+        target=jnp.asarray(config.target, jnp.float32),
+        t=state.t.astype(jnp.float32) * dt,  # seconds
+        dt=dt,
+    )
+
+
+def _fly(team: Team, intent: Intent, config: SimConfig, side: str) -> Team:
+    """Controller + dynamics for the living members of a team; the dead stay put."""
+    lo, hi, turn_rate = _limits(config, side)
+    dt = jnp.float32(config.dt)
+    turn, accel = to_action(intent, team.pos, team.heading, team.speed, lo, hi, turn_rate, dt)
+    pos, heading, speed = apply_action(turn, accel, team.pos, team.heading, team.speed, lo, hi, turn_rate, dt)
+    a = team.alive
+    return replace(team, pos=jnp.where(a[:, None], pos, team.pos), heading=jnp.where(a, heading, team.heading),
+                   speed=jnp.where(a, speed, team.speed))
+
+
+def _intercepts(blue_pos, blue_alive, red_pos, red_alive, reach):
+    """(blue_hit (N,), red_hit (R,)): living agents within reach of a living foe."""
+    d = blue_pos[:, None, :] - red_pos[None, :, :]  # (N, R, 2)
+    near = (d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1]) <= reach * reach
+    hit = near & blue_alive[:, None] & red_alive[None, :]
+    return jnp.any(hit, axis=1), jnp.any(hit, axis=0)
+
+
+def _at_target(red_pos, red_alive, target, reach):
+    d = red_pos - target
+    return red_alive & ((d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]) <= reach * reach)
+
+
+def resolve_collisions(state: State, config: SimConfig) -> State:
+    """Remove the agents that collide at their current positions (see the module
+    doc), update the target and the kill count. Time and termination unchanged."""
+    f = jnp.float32
+    target = jnp.asarray(config.target, f)
+    pair = f(config.blue_radius + config.red_radius)
+    strike = f(config.red_radius + config.target_radius)
+    blue, red = state.blue, state.red
+    red_alive = red.alive
+
+    def strikes(red_alive):
+        return _at_target(red.pos, red_alive, target, strike) & state.target_alive
+
+    if config.collision_order == "target_first":
+        at_target = strikes(red_alive)
+        red_alive = red_alive & ~at_target
+        blue_hit, red_hit = _intercepts(blue.pos, blue.alive, red.pos, red_alive, pair)
+        red_alive = red_alive & ~red_hit
+    else:  # intercept_first
+        blue_hit, red_hit = _intercepts(blue.pos, blue.alive, red.pos, red_alive, pair)
+        red_alive = red_alive & ~red_hit
+        at_target = strikes(red_alive)
+        red_alive = red_alive & ~at_target
+
+    return replace(
+        state,
+        blue=replace(blue, alive=blue.alive & ~blue_hit),
+        red=replace(red, alive=red_alive),
+        target_alive=state.target_alive & ~jnp.any(at_target),
+        reds_destroyed=state.reds_destroyed + jnp.sum(red_hit, dtype=jnp.int32),
+    )
+
+
+def end_cause(state: State, config: SimConfig):
+    """The Cause implied by the state now (RUNNING if none), by priority."""
+    c = jnp.int32
+    return jnp.where(
+        ~state.target_alive, c(Cause.TARGET_HIT),
+        jnp.where(~jnp.any(state.red.alive), c(Cause.REDS_DESTROYED),
+                  jnp.where(~jnp.any(state.blue.alive), c(Cause.BLUES_DESTROYED),
+                            jnp.where(state.t >= config.t_max, c(Cause.TIMEOUT), c(Cause.RUNNING)))))
+
+
+def step(key: jax.Array, state: State, chromosome: Chromosome, tables: Tables, config: SimConfig) -> State:
+    """One step of the episode whose key is `key` (the episode key, as for reset).
+
+    Both teams observe the same (pre-move) state and act; every living agent
+    moves; collisions are resolved; t advances; termination is checked. A done
+    state is returned unchanged."""
+    return _step(split_episode_key(key), state, chromosome, tables, config)
+
+
+def _step(keys: EpisodeKeys, state: State, chromosome: Chromosome, tables: Tables, config: SimConfig) -> State:
+    k_blue, k_red = _step_keys(keys, state.t)
+    blue_intent = tables.blue.act(k_blue, keys.blue, team_view(state, "blue", config),
+                                  chromosome.hid, chromosome.igenes, chromosome.fgenes)
+    red_intent = tables.red.act(k_red, keys.red, team_view(state, "red", config),
+                                state.attackers.hid, state.attackers.igenes, state.attackers.fgenes)
+    moved = replace(state, blue=_fly(state.blue, blue_intent, config, "blue"),
+                    red=_fly(state.red, red_intent, config, "red"))
+    hit = resolve_collisions(moved, config)
+    hit = replace(hit, t=hit.t + 1)
+    cause = end_cause(hit, config)
+    new = replace(hit, done=cause != Cause.RUNNING, cause=cause)
+    return _select(state.done, state, new)
+
+
+def _select(pred, on_true, on_false):
+    """Branch-free `on_true if pred else on_false` over a pytree (a select, never a blend)."""
+    return jax.tree_util.tree_map(lambda a, b: lax.select(jnp.broadcast_to(pred, a.shape), a, b),
+                                  on_true, on_false)
+
+
+def outcome(state: State) -> Outcome:
+    """The outcome of an (ended) episode; of a running one: win False, cause RUNNING."""
+    win = state.done & state.target_alive & ~jnp.any(state.red.alive)
+    return Outcome(
+        win=win, steps=state.t, cause=state.cause, reds_destroyed=state.reds_destroyed,
+        blues_lost=jnp.sum(~state.blue.alive, dtype=jnp.int32),
+    )
+
+
+# ---------------------------------------------------------------- one episode
+
+
+def check_inputs(chromosome: Chromosome, tables: Tables, attackers: Attackers | None = None) -> None:
+    """Raise ValueError if the chromosome (or population) or the attackers do not fit
+    the tables. Shapes are always checked; values (index ranges, group sizes) too
+    when the arrays are concrete (not traced)."""
+    if not isinstance(tables, Tables):
+        raise TypeError(f"tables must be a sim.Tables, got {type(tables).__name__}")
+    blue = tables.blue
+    if chromosome.igenes.shape[-1] != blue.n_int or chromosome.fgenes.shape[-1] != blue.n_float:
+        raise ValueError(
+            f"chromosome genes ({chromosome.igenes.shape[-1]} int, {chromosome.fgenes.shape[-1]} float per blue) "
+            f"do not fit the blue table ({blue.n_int} int, {blue.n_float} float)")
+    if attackers is not None:
+        r, red = chromosome.n_reds, tables.red
+        if attackers.hid.shape != (r,) or attackers.igenes.shape != (r, red.n_int) \
+                or attackers.fgenes.shape != (r, red.n_float):
+            raise ValueError(f"attackers: shapes {attackers.hid.shape}, {attackers.igenes.shape}, "
+                             f"{attackers.fgenes.shape} do not fit {r} reds and the red table "
+                             f"({red.n_int} int, {red.n_float} float genes)")
+    if not any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(chromosome)):
+        validate(chromosome, n_heuristics=len(blue.names), n_int=blue.n_int, n_float=blue.n_float)
+
+
+def _run_episode(key, chromosome, tables, config, attackers=None):
+    state = reset(key, chromosome, tables, config, attackers)
+    keys = split_episode_key(key)
+    final = lax.while_loop(lambda s: ~s.done, lambda s: _step(keys, s, chromosome, tables, config), state)
+    return outcome(final)
+
+
+_run_episode_jit = jax.jit(_run_episode, static_argnames=("tables", "config"))
+
+
+def run_episode(key: jax.Array, chromosome: Chromosome, tables: Tables, config: SimConfig,
+                attackers: Attackers | None = None) -> Outcome:
+    """One whole episode: reset, then step until done (a `lax.while_loop`, so it
+    stops as soon as the episode ends). `key` is the episode key."""
+    check_inputs(chromosome, tables, attackers)
+    return _run_episode_jit(key, chromosome, tables, config, attackers)
+
+
+def _trajectory(key, chromosome, tables, config, attackers=None, n_steps=None):
+    state = reset(key, chromosome, tables, config, attackers)
+    keys = split_episode_key(key)
+
+    def body(s, _):
+        s = _step(keys, s, chromosome, tables, config)
+        return s, s
+
+    _, states = lax.scan(body, state, None, length=config.t_max if n_steps is None else n_steps)
+    return jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a[None], b]), state, states)
+
+
+_trajectory_jit = jax.jit(_trajectory, static_argnames=("tables", "config", "n_steps"))
+
+
+def trajectory(key: jax.Array, chromosome: Chromosome, tables: Tables, config: SimConfig,
+               attackers: Attackers | None = None, n_steps: int | None = None) -> State:
+    """The whole episode, state by state, for plots and inspection.
+
+    Returns a State whose leaves have a leading (T + 1,) axis, the launch state
+    first, T = n_steps (default config.t_max). It always runs T steps (once done,
+    the state stays put), so prefer run_episode / run_batch for outcomes only."""
+    check_inputs(chromosome, tables, attackers)
+    return _trajectory_jit(key, chromosome, tables, config, attackers, n_steps)
+
+
+# ---------------------------------------------------------------- the episode pool
+
+
+def _pool(keys, population, attackers, items, *, tables, config, slots, block):
+    """Run the work list `items` on a pool of `slots` episode slots.
+
+    keys (E,) episode keys; population: chromosomes (P, ...); items (W,) int32 work
+    ids w = p * E + e (chromosome p, episode e), or -1 for padding. Returns the
+    Outcome of every item, leaves (W,); a padding item's outcome is meaningless.
+
+    Slots step in lockstep, `block` steps at a time (a lax.scan; a done slot is
+    frozen). After each block, each slot whose episode ended writes its outcome
+    and takes the next item. The loop ends when every slot is idle."""
+    n_items = items.shape[0]
+    n_episodes = keys.shape[0]
+    idle = jnp.int32(n_items)  # the slot position of an idle slot
+
+    def load(position):
+        """Key, chromosome and launch state of the item at `position` of the list."""
+        valid = position < n_items
+        w = items[jnp.minimum(position, n_items - 1)]
+        valid = valid & (w >= 0)
+        w = jnp.maximum(w, 0)
+        p, e = w // n_episodes, w % n_episodes
+        key = keys[e]
+        chrom = take(population, p)
+        state = reset(key, chrom, tables, config, attackers)
+        state = replace(state, done=state.done | ~valid)  # an idle slot holds a finished episode
+        return split_episode_key(key), chrom, state
+
+    step_all = jax.vmap(partial(_step, tables=tables, config=config))
+
+    def run_block(carry):
+        position, next_position, key, chrom, state, results = carry
+
+        def one(s, _):
+            return step_all(key, s, chrom), None
+
+        state, _ = lax.scan(one, state, None, length=block)
+        finished = state.done & (position < idle)
+        out = jax.vmap(outcome)(state)
+        where = jnp.where(finished, position, idle)
+        results = jax.tree_util.tree_map(lambda r, o: r.at[where].set(o, mode="drop"), results, out)
+        order = jnp.cumsum(finished.astype(jnp.int32)) - 1
+        fresh = jnp.minimum(next_position + order, idle)
+        position = jnp.where(finished, fresh, position)
+        next_position = jnp.minimum(next_position + jnp.sum(finished, dtype=jnp.int32), idle)
+        new_key, new_chrom, new_state = jax.vmap(load)(position)
+        key = _select_rows(finished, new_key, key)
+        chrom = _select_rows(finished, new_chrom, chrom)
+        state = _select_rows(finished, new_state, state)
+        return position, next_position, key, chrom, state, results
+
+    position = jnp.minimum(jnp.arange(slots, dtype=jnp.int32), idle)
+    key, chrom, state = jax.vmap(load)(position)
+    results = jax.tree_util.tree_map(
+        lambda x: jnp.zeros((n_items,) + x.shape[1:], x.dtype), jax.vmap(outcome)(state))
+    carry = (position, jnp.minimum(jnp.int32(slots), idle), key, chrom, state, results)
+    carry = lax.while_loop(lambda c: jnp.any(c[0] < idle), run_block, carry)
+    return carry[-1]
+
+
+def _select_rows(mask, on_true, on_false):
+    """Per-row select over a batched pytree: row i from on_true where mask[i] (keys included)."""
+    def sel(a, b):
+        return lax.select(jnp.broadcast_to(mask.reshape(mask.shape + (1,) * (a.ndim - 1)), a.shape), a, b)
+    return jax.tree_util.tree_map(sel, on_true, on_false)
+
+
+def _evaluate(key, population, attackers, *, n_episodes, tables, config, slots, block, mesh, n_items):
+    keys = episode_keys(key, n_episodes)
+    if attackers is None:
+        attackers = default_attackers(population.n_reds, tables.red, config)
+    n_dev = 1 if mesh is None else mesh.devices.size
+    per_device = -(-n_items // n_dev)
+    work = jnp.arange(per_device * n_dev, dtype=jnp.int32)
+    work = jnp.where(work < n_items, work, -1)
+    run = partial(_pool, tables=tables, config=config, slots=slots, block=block)
+    if mesh is None:
+        results = run(keys, population, attackers, work)
+    else:
+        spec = PartitionSpec("d")
+        results = jax.shard_map(
+            run, mesh=mesh, in_specs=(PartitionSpec(), PartitionSpec(), PartitionSpec(), spec),
+            out_specs=spec, check_vma=False,
+        )(keys, population, attackers, work)
+    p = population_size(population)
+    outcomes = jax.tree_util.tree_map(lambda x: x[:n_items].reshape((p, n_episodes) + x.shape[1:]), results)
+    return Evaluation(outcomes=outcomes, win_rate=jnp.mean(outcomes.win.astype(jnp.float32), axis=1))
+
+
+_evaluate_jit = jax.jit(
+    _evaluate, static_argnames=("n_episodes", "tables", "config", "slots", "block", "mesh", "n_items"))
+
+_MESHES: dict[tuple, Mesh] = {}
+
+
+def _mesh(devices) -> Mesh | None:
+    devices = tuple(jax.local_devices() if devices is None else devices)
+    if len(devices) <= 1:
+        return None
+    ids = tuple(d.id for d in devices)
+    if ids not in _MESHES:
+        _MESHES[ids] = Mesh(np.array(devices), ("d",))
+    return _MESHES[ids]
+
+
+def evaluate_population(key: jax.Array, chromosomes: Chromosome, n_episodes: int, tables: Tables,
+                        config: SimConfig, *, attackers: Attackers | None = None, chunk: int = 4096,
+                        block: int = 16, devices: Any = None) -> Evaluation:
+    """Every chromosome of a population (leading axis P) against the same E episodes.
+
+    Episode e has key fold_in(key, e) for every chromosome (common random numbers),
+    so differences in win rate come from the teams, not the draws.
+
+    chunk: the number of episodes simulated at once (the pool size; memory is
+      O(chunk), whatever P * E is). block: steps between refills of the pool; a
+      finished episode idles for at most block - 1 steps. devices: where to run
+      (default: all local devices); the P * E work list is cut into contiguous
+      equal parts, one per device, each with a pool of chunk // devices slots.
+      Results do not depend on chunk, block or the number of devices."""
+    if n_episodes < 1:
+        raise ValueError("n_episodes must be >= 1")
+    if chunk < 1 or block < 1:
+        raise ValueError("chunk and block must be >= 1")
+    p = population_size(chromosomes)
+    check_inputs(chromosomes, tables, attackers)
+    mesh = _mesh(devices)
+    n_dev = 1 if mesh is None else mesh.devices.size
+    n_items = p * n_episodes
+    slots = max(1, min(chunk // n_dev, -(-n_items // n_dev)))
+    return _evaluate_jit(key, chromosomes, attackers, n_episodes=n_episodes, tables=tables, config=config,
+                         slots=slots, block=block, mesh=mesh, n_items=n_items)
+
+
+def run_batch(key: jax.Array, chromosome: Chromosome, n_episodes: int, tables: Tables, config: SimConfig,
+              **kwargs) -> Outcome:
+    """One chromosome over E episodes (keys fold_in(key, e)); Outcome leaves (E,).
+
+    Keyword arguments as for evaluate_population (attackers, chunk, block, devices)."""
+    pop = jax.tree_util.tree_map(lambda x: x[None], chromosome)
+    ev = evaluate_population(key, pop, n_episodes, tables, config, **kwargs)
+    return jax.tree_util.tree_map(lambda x: x[0], ev.outcomes)
+
+
+@functools.cache
+def default_red_table():
+    """The shipped default attacker (heuristics/attackers/sinusoid.hdsl), compiled once."""
+    from hdsl.compiler.table import build_table
+    from hdsl.heuristics import attacker_path
+
+    return build_table(paths=[str(attacker_path())], kind="attacker")
+
+
+def evaluate_table_homogeneous(table: HeuristicTableLike, reds: int, blues: int, episodes: int, seed: int, *,
+                               red_table: HeuristicTableLike | None = None, config: SimConfig | None = None,
+                               **kwargs) -> list[float]:
+    """The win rate of each program of `table`, in table order, when all `blues`
+    defenders run it with its default parameters (blue i at warehouse i mod W)
+    against `reds` attackers, over `episodes` episodes from key(seed) -- the same
+    episodes for every program. red_table defaults to the shipped attacker,
+    config to SimConfig(); other keyword arguments go to evaluate_population."""
+    config = SimConfig() if config is None else config
+    red_table = default_red_table() if red_table is None else red_table
+    teams = stack([homogeneous_team(table, h, blues, reds, config.n_warehouses) for h in range(len(table.names))])
+    ev = evaluate_population(jax.random.key(seed), teams, episodes, Tables(table, red_table), config, **kwargs)
+    return [float(x) for x in np.asarray(ev.win_rate)]
+
+
+__all__ = [
+    "Attackers", "Cause", "EpisodeKeys", "Evaluation", "HeuristicTableLike", "Outcome", "State", "Tables", "Team",
+    "check_inputs", "default_attackers", "default_red_table", "end_cause", "evaluate_table_homogeneous", "episode_keys", "evaluate_population", "outcome",
+    "reset", "resolve_collisions", "run_batch", "run_episode", "split_episode_key", "step", "team_view",
+    "trajectory",
+]
