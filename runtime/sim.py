@@ -275,8 +275,11 @@ def reset(key: jax.Array, chromosome: Chromosome, tables: Tables, config: SimCon
     red_pos = target + radius[:, None] * jnp.stack([jnp.cos(bearing), jnp.sin(bearing)], axis=-1)
     red_heading = _wrap(bearing + math.pi)
     red_speed = config.red_min_speed + (config.red_max_speed - config.red_min_speed) * u[:, 2]
-    group, slot, size = assign_red_groups(bearing, chromosome.group_sizes)
-    red = Team(red_pos, red_heading, red_speed, jnp.ones((n_reds,), bool),
+    # Reds beyond sum(group_sizes) and blues with squad < 0 are absent: dead from
+    # launch. This lets teams of many sizes share one compiled shape (padding).
+    red_present = jnp.arange(n_reds) < jnp.sum(jnp.maximum(chromosome.group_sizes, 0))
+    group, slot, size = assign_red_groups(jnp.where(red_present, bearing, 4 * math.pi), chromosome.group_sizes)
+    red = Team(red_pos, red_heading, red_speed, red_present,
                red_pos, red_heading, group, slot, size)
 
     houses = jnp.asarray(config.warehouses, jnp.float32)  # (W, 2)
@@ -284,7 +287,7 @@ def reset(key: jax.Array, chromosome: Chromosome, tables: Tables, config: SimCon
     blue_heading = _wrap(_TWO_PI * jax.random.uniform(keys.blue_launch, (n_blues,), jnp.float32))
     blue_speed = jnp.full((n_blues,), config.blue_min_speed, jnp.float32)
     b_slot, b_size = squad_slots(chromosome.squad)
-    blue = Team(blue_pos, blue_heading, blue_speed, jnp.ones((n_blues,), bool),
+    blue = Team(blue_pos, blue_heading, blue_speed, chromosome.squad >= 0,
                 blue_pos, blue_heading, chromosome.squad, b_slot, b_size)
 
     return State(blue=blue, red=red, attackers=attackers, target_alive=jnp.bool_(True),
@@ -504,29 +507,26 @@ def trajectory(key: jax.Array, chromosome: Chromosome, tables: Tables, config: S
 # ---------------------------------------------------------------- the episode pool
 
 
-def _pool(keys, population, attackers, items, *, tables, config, slots, block):
-    """Run the work list `items` on a pool of `slots` episode slots.
+def _pool(item_keys, item_pop, population, attackers, *, tables, config, slots, block):
+    """Run a work list on a pool of `slots` episode slots.
 
-    keys (E,) episode keys; population: chromosomes (P, ...); items (W,) int32 work
-    ids w = p * E + e (chromosome p, episode e), or -1 for padding. Returns the
+    item_keys (W,) episode keys; item_pop (W,) int32 chromosome index of each
+    item, or -1 for padding, which must come after every real item. Returns the
     Outcome of every item, leaves (W,); a padding item's outcome is meaningless.
 
     Slots step in lockstep, `block` steps at a time (a lax.scan; a done slot is
     frozen). After each block, each slot whose episode ended writes its outcome
-    and takes the next item. The loop ends when every slot is idle."""
-    n_items = items.shape[0]
-    n_episodes = keys.shape[0]
-    idle = jnp.int32(n_items)  # the slot position of an idle slot
+    and takes the next item. The loop ends when every slot is idle, that is,
+    when the real items are done: padding costs nothing."""
+    n_items = item_pop.shape[0]
+    idle = jnp.sum(item_pop >= 0, dtype=jnp.int32)  # the position after the last real item
 
     def load(position):
         """Key, chromosome and launch state of the item at `position` of the list."""
-        valid = position < n_items
-        w = items[jnp.minimum(position, n_items - 1)]
-        valid = valid & (w >= 0)
-        w = jnp.maximum(w, 0)
-        p, e = w // n_episodes, w % n_episodes
-        key = keys[e]
-        chrom = take(population, p)
+        at = jnp.minimum(position, n_items - 1)
+        valid = position < idle
+        key = item_keys[at]
+        chrom = take(population, jnp.maximum(item_pop[at], 0))
         state = reset(key, chrom, tables, config, attackers)
         state = replace(state, done=state.done | ~valid)  # an idle slot holds a finished episode
         return split_episode_key(key), chrom, state
@@ -542,7 +542,7 @@ def _pool(keys, population, attackers, items, *, tables, config, slots, block):
         state, _ = lax.scan(one, state, None, length=block)
         finished = state.done & (position < idle)
         out = jax.vmap(outcome)(state)
-        where = jnp.where(finished, position, idle)
+        where = jnp.where(finished, position, n_items)  # out of range: dropped
         results = jax.tree_util.tree_map(lambda r, o: r.at[where].set(o, mode="drop"), results, out)
         order = jnp.cumsum(finished.astype(jnp.int32)) - 1
         fresh = jnp.minimum(next_position + order, idle)
@@ -570,23 +570,31 @@ def _select_rows(mask, on_true, on_false):
     return jax.tree_util.tree_map(sel, on_true, on_false)
 
 
-def _evaluate(key, population, attackers, *, n_episodes, tables, config, slots, block, mesh, n_items):
-    keys = episode_keys(key, n_episodes)
+def _run_items(item_keys, item_pop, population, attackers, *, tables, config, slots, block, mesh):
     if attackers is None:
         attackers = default_attackers(population.n_reds, tables.red, config)
+    run = partial(_pool, tables=tables, config=config, slots=slots, block=block)
+    if mesh is None:
+        return run(item_keys, item_pop, population, attackers)
+    spec = PartitionSpec("d")
+    return jax.shard_map(
+        run, mesh=mesh, in_specs=(spec, spec, PartitionSpec(), PartitionSpec()),
+        out_specs=spec, check_vma=False,
+    )(item_keys, item_pop, population, attackers)
+
+
+_run_items_jit = jax.jit(_run_items, static_argnames=("tables", "config", "slots", "block", "mesh"))
+
+
+def _evaluate(key, population, attackers, *, n_episodes, tables, config, slots, block, mesh, n_items):
+    keys = episode_keys(key, n_episodes)
     n_dev = 1 if mesh is None else mesh.devices.size
     per_device = -(-n_items // n_dev)
     work = jnp.arange(per_device * n_dev, dtype=jnp.int32)
-    work = jnp.where(work < n_items, work, -1)
-    run = partial(_pool, tables=tables, config=config, slots=slots, block=block)
-    if mesh is None:
-        results = run(keys, population, attackers, work)
-    else:
-        spec = PartitionSpec("d")
-        results = jax.shard_map(
-            run, mesh=mesh, in_specs=(PartitionSpec(), PartitionSpec(), PartitionSpec(), spec),
-            out_specs=spec, check_vma=False,
-        )(keys, population, attackers, work)
+    item_pop = jnp.where(work < n_items, work // n_episodes, -1)
+    item_keys = keys[jnp.minimum(work, n_items - 1) % n_episodes]
+    results = _run_items(item_keys, item_pop, population, attackers, tables=tables, config=config,
+                         slots=slots, block=block, mesh=mesh)
     p = population_size(population)
     outcomes = jax.tree_util.tree_map(lambda x: x[:n_items].reshape((p, n_episodes) + x.shape[1:]), results)
     return Evaluation(outcomes=outcomes, win_rate=jnp.mean(outcomes.win.astype(jnp.float32), axis=1))
@@ -634,6 +642,24 @@ def evaluate_population(key: jax.Array, chromosomes: Chromosome, n_episodes: int
     slots = max(1, min(chunk // n_dev, -(-n_items // n_dev)))
     return _evaluate_jit(key, chromosomes, attackers, n_episodes=n_episodes, tables=tables, config=config,
                          slots=slots, block=block, mesh=mesh, n_items=n_items)
+
+
+def evaluate_items(item_keys: jax.Array, item_pop: jax.Array, population: Chromosome, tables: Tables,
+                   config: SimConfig, *, attackers: Attackers | None = None, slots: int = 4096, block: int = 16,
+                   devices: Any = None) -> Outcome:
+    """Outcomes of an explicit work list: item i is chromosome item_pop[i] on the
+    episode with key item_keys[i]; item_pop = -1 marks padding, which must come
+    after every real item and costs nothing. Outcome leaves (W,).
+
+    With fixed W, population size and slots, calls of any real length share one
+    compiled program; the pipeline uses this to compile once per team shape."""
+    mesh = _mesh(devices)
+    n_dev = 1 if mesh is None else mesh.devices.size
+    w = item_pop.shape[0]
+    if w % n_dev:
+        raise ValueError(f"the work list ({w}) must divide evenly over {n_dev} devices")
+    return _run_items_jit(item_keys, jnp.asarray(item_pop, jnp.int32), population, attackers, tables=tables,
+                          config=config, slots=max(1, slots // n_dev), block=block, mesh=mesh)
 
 
 def run_batch(key: jax.Array, chromosome: Chromosome, n_episodes: int, tables: Tables, config: SimConfig,

@@ -1,0 +1,60 @@
+"""Shared pieces of the run commands (evolve, run): config loading, tables, progress."""
+
+from __future__ import annotations
+
+import re
+
+from hdsl.cli._common import UsageError
+
+SET_HELP = "override one setting, TOML value syntax: --set ga.generations=4 --set stage1.reds=[1,3] (repeatable)"
+
+
+def add_config_flags(p, default_out: str) -> None:
+    p.add_argument("--preset", choices=("quick", "paper"), default="quick", help="the settings to start from (default: quick)")
+    p.add_argument("--config", metavar="FILE", help="a TOML file merged over the preset")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE", help=SET_HELP)
+    p.add_argument("--seed", type=int, help="the seed (overrides the config's)")
+    p.add_argument("--out", default=default_out, metavar="DIR", help=f"run directory (default: {default_out}); running again resumes it")
+    p.add_argument("--heuristics", action="append", default=[], metavar="DIR", help="extra .hdsl heuristics folder (repeatable)")
+
+
+def load_config(args):
+    from hdsl.runtime.config import ConfigError
+    from hdsl.runtime.runconfig import load_run_config
+
+    try:
+        return load_run_config(args.preset, args.config, args.overrides, args.seed)
+    except ConfigError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def load_tables(cfg, extra_dirs=()):
+    """The blue table (shipped library + extra folders) and the red table (the configured attacker)."""
+    from hdsl.cli._files import collect
+    from hdsl.compiler.table import build_table
+    from hdsl.dsl.diagnostics import DiagnosticError
+    from hdsl.heuristics import DEFAULT_ATTACKER, attacker_path, library_paths
+
+    paths = [str(p) for p in library_paths()]
+    if extra_dirs:
+        paths += collect(list(extra_dirs))
+    red = getattr(cfg.sim, "red_program", None) or DEFAULT_ATTACKER
+    red_paths = [red] if red.endswith(".hdsl") else [str(attacker_path(red))]
+    try:
+        blue = build_table(paths=paths)
+        reds = build_table(paths=red_paths, kind="attacker")
+    except DiagnosticError as exc:
+        raise UsageError(f"the heuristics do not compile:\n{exc}") from None
+    return blue, reds
+
+
+def parse_cells(text: str):
+    """'1-3x1-4' -> [(r, b)...]; '2x3' one cell; '1-5x8' a column."""
+    m = re.fullmatch(r"\s*(\d+)(?:-(\d+))?\s*x\s*(\d+)(?:-(\d+))?\s*", text or "")
+    if not m:
+        raise UsageError(f"--cells {text!r}: expected REDSxBLUES with ranges, e.g. 1-3x1-4 or 2x3")
+    r0, r1, b0, b1 = m.group(1), m.group(2) or m.group(1), m.group(3), m.group(4) or m.group(3)
+    r0, r1, b0, b1 = int(r0), int(r1), int(b0), int(b1)
+    if not (1 <= r0 <= r1 and 1 <= b0 <= b1):
+        raise UsageError(f"--cells {text!r}: ranges must be increasing and start at 1 or more")
+    return (r0, r1), (b0, b1)

@@ -1,0 +1,112 @@
+"""Run directories: atomic writes, checkpoints, and provenance checks.
+
+Every file is written to a temporary name in the same directory, fsynced and
+renamed over the target, so a killed process leaves either the old file or the
+new one, never half of one. Reading validates: a corrupt or foreign file is a
+`StorageError` with a clear message, and nothing earlier is deleted.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import tempfile
+import zipfile
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+FORMAT = "hdsl-run/1"
+
+
+class StorageError(Exception):
+    """A run directory or artifact that cannot be used as it is."""
+
+
+def _write_bytes(path: Path, data: bytes) -> None:
+    path = Path(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=str(path.parent))
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                fh.write(data)
+                fh.flush()
+                os.fsync(fh.fileno())
+            os.replace(tmp, path)
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+    except OSError as exc:
+        raise StorageError(f"{path}: cannot write: {exc.strerror or exc} (earlier results are untouched)") from None
+
+
+def write_json(path, obj: Any) -> None:
+    _write_bytes(Path(path), (json.dumps(obj, indent=2, sort_keys=False) + "\n").encode())
+
+
+def write_text(path, text: str) -> None:
+    _write_bytes(Path(path), text.encode())
+
+
+def read_json(path) -> Any:
+    path = Path(path)
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise StorageError(f"{path}: missing") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise StorageError(f"{path}: cannot read: {exc}") from None
+    except json.JSONDecodeError as exc:
+        raise StorageError(f"{path}: corrupt JSON at line {exc.lineno} column {exc.colno}: {exc.msg}") from None
+
+
+def write_arrays(path, arrays: Mapping[str, np.ndarray], meta: Mapping[str, Any]) -> None:
+    """An .npz of named arrays plus a JSON metadata entry, written atomically."""
+    buf = io.BytesIO()
+    payload = {k: np.asarray(v) for k, v in arrays.items()}
+    payload["__meta__"] = np.frombuffer(json.dumps(dict(meta), sort_keys=True).encode(), dtype=np.uint8)
+    np.savez(buf, **payload)
+    _write_bytes(Path(path), buf.getvalue())
+
+
+def read_arrays(path) -> tuple[dict[str, np.ndarray], dict]:
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+    except FileNotFoundError:
+        raise StorageError(f"{path}: missing") from None
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError, KeyError) as exc:
+        raise StorageError(f"{path}: corrupt checkpoint ({type(exc).__name__}: {exc})") from None
+    if "__meta__" not in arrays:
+        raise StorageError(f"{path}: not an hdsl checkpoint (no metadata)")
+    try:
+        meta = json.loads(arrays.pop("__meta__").tobytes().decode())
+    except (UnicodeDecodeError, json.JSONDecodeError):
+        raise StorageError(f"{path}: corrupt checkpoint metadata") from None
+    return arrays, meta
+
+
+def open_run(directory, manifest: Mapping[str, Any]) -> Path:
+    """Create a run directory, or check an existing one was made with the same
+    table and config (the keys of `manifest` that matter: compared exactly)."""
+    d = Path(directory)
+    mf = d / "run.json"
+    if mf.exists():
+        have = read_json(mf)
+        if not isinstance(have, dict) or have.get("format") != FORMAT:
+            raise StorageError(f"{mf}: not an hdsl run directory (format {have.get('format') if isinstance(have, dict) else '?'})")
+        for key, want in manifest.items():
+            if have.get(key) != want:
+                raise StorageError(
+                    f"{d}: this run directory was made with a different {key.replace('_', ' ')} "
+                    f"({str(have.get(key))[:16]}… vs {str(want)[:16]}…); use another --out, or delete it to start afresh"
+                )
+        return d
+    if d.exists() and any(d.iterdir()):
+        raise StorageError(f"{d}: exists and is not an hdsl run directory; refusing to write into it")
+    write_json(mf, {"format": FORMAT, **manifest})
+    return d
