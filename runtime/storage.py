@@ -25,20 +25,26 @@ class StorageError(Exception):
     """A run directory or artifact that cannot be used as it is."""
 
 
-def _write_bytes(path: Path, data: bytes) -> None:
+def atomic_write_bytes(path, data: bytes) -> None:
+    """Write via a temp file in the same directory, fsync, then rename over the
+    target: a reader (or a crash) never sees half a file. Raises OSError."""
     path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=str(path.parent))
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=str(path.parent))
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                fh.write(data)
-                fh.flush()
-                os.fsync(fh.fileno())
-            os.replace(tmp, path)
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def _write_bytes(path: Path, data: bytes) -> None:
+    try:
+        atomic_write_bytes(path, data)
     except OSError as exc:
         raise StorageError(f"{path}: cannot write: {exc.strerror or exc} (earlier results are untouched)") from None
 

@@ -15,9 +15,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import hashlib
-import os
 import re
-import tempfile
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Iterable, Sequence
@@ -27,6 +25,7 @@ from hdsl.dsl.checker import check_source
 from hdsl.dsl.diagnostics import Diagnostic, Span, render
 from hdsl.dsl.formatter import format_module, format_program
 from hdsl.dsl.parser import parse
+from hdsl.runtime.storage import atomic_write_bytes
 from hdsl.runtime.llm.extract import Candidate, extract
 
 MAX_RESPONSE_CHARS = 2_000_000  # a chat reply is a few kB; beyond this it is not a reply
@@ -231,20 +230,8 @@ class DedupIndex:
 
 
 def write_atomic(path: Path, text: str) -> None:
-    """Write via a temp file in the same directory, then os.replace: a reader
-    (or a crash) never sees half a file. Raises OSError."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=str(path.parent))
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    """Atomic write (temp file + rename; see runtime/storage.py). Raises OSError."""
+    atomic_write_bytes(path, text.encode("utf-8"))
 
 
 def _clean(text: str, limit: int = 200) -> str:
