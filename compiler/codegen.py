@@ -44,6 +44,35 @@ def slot_counts(programs: list[CheckedProgram]) -> tuple[int, int]:
     return n_int, n_float
 
 
+def key_use(programs: list[CheckedProgram]) -> tuple[bool, bool]:
+    """(uses the step key, uses the episode key): whether any let / any draw calls a random builtin."""
+    from hdsl.dsl import ast as A
+
+    step = episode = False
+    for cp in programs:
+        random_calls = set(cp.sites)
+        for d in cp.program.decls:
+            if isinstance(d, (A.Let, A.Draw)) and _has_random(d.expr, random_calls):
+                episode |= isinstance(d, A.Draw)
+                step |= isinstance(d, A.Let)
+        out = cp.program.output
+        exprs = [out.turn, out.accel] if isinstance(out, A.Steer) else [out.point if isinstance(out, A.Seek) else out.velocity]
+        step |= any(_has_random(e, random_calls) for e in exprs)
+    return step, episode
+
+
+def _has_random(e, random_calls: set) -> bool:
+    from hdsl.dsl.ast import children
+
+    stack = [e]
+    while stack:
+        node = stack.pop()
+        if id(node) in random_calls:
+            return True
+        stack.extend(children(node))
+    return False
+
+
 def module_source(programs: list[CheckedProgram]) -> str:
     if not programs:
         raise ValueError("a table needs at least one program")
@@ -75,9 +104,12 @@ def module_source(programs: list[CheckedProgram]) -> str:
     parts.append(f"N_INT = {n_int}  # int gene slots per agent")
     parts.append(f"N_FLOAT = {n_float}  # float gene slots per agent")
     parts.append(f"TABLE_HASH = {thash!r}")
+    uses_key, uses_ekey = key_use(programs)
+    parts.append(f"USES_KEY = {uses_key}  # some program draws in a let (a fresh draw each step)")
+    parts.append(f"USES_EKEY = {uses_ekey}  # some program draws in a draw (fixed for the episode)")
     parts.append("")
     parts.append("")
     parts.append("def act(key, ekey, view, hid, ig, fg):")
     parts.append('    """Every agent\'s intent: each program computed for every agent, the one named by hid selected."""')
-    parts.append("    return _dispatch(PROGRAMS, key, ekey, view, hid, ig, fg)")
+    parts.append("    return _dispatch(PROGRAMS, key, ekey, view, hid, ig, fg, USES_KEY, USES_EKEY)")
     return "\n".join(parts) + "\n"

@@ -448,15 +448,17 @@ def _steer(turn, accel):
 # ---------------------------------------------------------------- dispatch
 
 
-def _dispatch(programs, key, ekey, view: TeamView, hid, ig, fg) -> Intent:
+def _dispatch(programs, key, ekey, view: TeamView, hid, ig, fg, uses_key=True, uses_ekey=True) -> Intent:
     """Branch-free table dispatch: every program runs for every agent, and the
-    one named by hid is selected. Each agent gets its own key stream."""
+    one named by hid is selected. Each agent gets its own key streams (derived
+    only when some program draws from them: hashing a key costs as much as a
+    small heuristic)."""
     n = view.pos.shape[0]
 
     def one(i, h, igi, fgi):
         obs = observe(view, i)
-        k = jax.random.fold_in(key, i)
-        ek = jax.random.fold_in(ekey, i)
+        k = jax.random.fold_in(key, i) if uses_key else key
+        ek = jax.random.fold_in(ekey, i) if uses_ekey else ekey
         outs = [p(obs, igi, fgi, k, ek) for p in programs]
         if len(outs) == 1:
             return outs[0]
