@@ -18,8 +18,10 @@ Per scenario (pipeline/R{R}_B{B}/):
   stays a per-group win probability comparable with the Stage 1 table; "full"
   credits the full win rate itself, as the paper states. The refined cell
   value max_j w_j replaces P(r, b) for the next round's DP, and the refined
-  w are the next round's sampling weights. The fittest 20% of all chromosomes
-  so far are carried into each round (elitism across rounds).
+  w are the next round's sampling weights. The fittest 20% of all distinct
+  chromosomes so far are carried into each round and re-evaluated on that
+  round's episodes (elitism across rounds). Stage 3 reports round 0's
+  population; Stage 4 the last round's.
 - Baselines: a random population (one squad holding all reds), and the Stage
   1 GA run directly on the large scenario with the same number of simulated
   episodes as Stages 3-4 used (rounds x population x episodes; Stage 1's own
@@ -229,12 +231,12 @@ def run_scenario(cfg: RunConfig, table, evaluator: Evaluator, libs_stage1: dict,
         p = cell_table(libs, k_max, b_max)
         allocs = dp.solve(p, reds, blues, k=k_max, b_max=b_max, top=pc.allocations)
         n_elite = int(ELITE_FRACTION * pc.population) if rnd > 0 else 0
-        elites = sorted(pool, key=lambda c: -c["rate"])[:n_elite]
+        elites = _distinct(sorted(pool, key=lambda c: -c["rate"]))[:n_elite]
         fresh = []
         for i in range(pc.population - len(elites)):
             arrays, used = assemble(rng, allocs[i % len(allocs)], libs, n_groups_max, pc.sampling)
             fresh.append({"arrays": arrays, "used": used})
-        members = [dict(e) for e in elites] + fresh
+        members = [{"arrays": e["arrays"], "used": e["used"]} for e in elites] + fresh  # elites are re-evaluated
         pop = stack_arrays([_pad_groups(m["arrays"], n_groups_max) for m in members], reds)
         wins = evaluator.wins(jax.random.fold_in(k_rounds, rnd), pop, pc.episodes)
         rates = wins / pc.episodes
@@ -243,7 +245,7 @@ def run_scenario(cfg: RunConfig, table, evaluator: Evaluator, libs_stage1: dict,
         for m, r_ in zip(members, rates):
             m["rate"] = float(r_)
             m["round"] = rnd
-        pool.extend(m for m in fresh)
+        pool.extend(members)
         rounds_log.append({
             "round": rnd, "best": float(rates.max()), "top10": float(rates[_top_idx(rates)].mean()),
             "mean": float(rates.mean()), "episodes": (rnd + 1) * pc.population * pc.episodes,
@@ -253,18 +255,11 @@ def run_scenario(cfg: RunConfig, table, evaluator: Evaluator, libs_stage1: dict,
         _save_rounds(round_ckpt, pool, libs, rounds_log, rnd + 1, digest)
         if progress:
             progress("round", reds=reds, blues=blues, round=rnd, rounds=pc.rounds, best=float(rates.max()))
-    # Stage 3 = round 0's population; Stage 4 = the last round's population (elites included)
+    # Stage 3 = round 0's population; Stage 4 = the last round's (its elites re-evaluated on that round's episodes)
     by_round = lambda r: [c for c in pool if c["round"] == r]  # noqa: E731
-    final_members = sorted(pool, key=lambda c: -c["rate"])[: int(ELITE_FRACTION * pc.population)] + by_round(pc.rounds - 1)
-    stage3 = by_round(0)
     results = {}
-    for name, members in (("stage3", stage3), ("stage4", final_members)):
-        seen, uniq = set(), []
-        for m in members:
-            sig = b"".join(np.asarray(m["arrays"][f]).tobytes() for f in ("hid", "warehouse", "igenes", "fgenes", "squad"))
-            if sig not in seen:
-                seen.add(sig)
-                uniq.append(m)
+    for name, members in (("stage3", by_round(0)), ("stage4", by_round(pc.rounds - 1))):
+        uniq = _distinct(sorted(members, key=lambda c: -c["rate"]))
         pop = stack_arrays([_pad_groups(m["arrays"], n_groups_max) for m in uniq], reds)
         results[name] = heldout(evaluator, k_heldout, pop, np.array([m["rate"] for m in uniq]), pc.heldout_episodes)
         results[name]["top_heuristics"] = [[int(h) for h in uniq[i]["arrays"]["hid"]] for i in _top_idx(np.array([m["rate"] for m in uniq]))]
@@ -281,6 +276,17 @@ def run_scenario(cfg: RunConfig, table, evaluator: Evaluator, libs_stage1: dict,
                  {"reds": reds, "blues": blues, "rate": best["rate"], "config": digest})
     write_json(done, res)
     return res
+
+
+def _distinct(members: list[dict]) -> list[dict]:
+    """The first of each identical team, in order."""
+    seen, out = set(), []
+    for m in members:
+        sig = b"".join(np.asarray(m["arrays"][f]).tobytes() for f in ("hid", "warehouse", "igenes", "fgenes", "squad", "group_sizes"))
+        if sig not in seen:
+            seen.add(sig)
+            out.append(m)
+    return out
 
 
 def _save_rounds(path, pool, libs, log, rounds_done, digest):

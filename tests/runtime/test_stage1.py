@@ -89,11 +89,7 @@ def test_a_foreign_run_directory_is_refused(uninterrupted, capsys):
 def test_a_corrupt_checkpoint_is_reported_not_deleted(tmp_path, capsys):
     out = tmp_path / "corrupt"
     cell = out / "stage1" / "cell_r1b1"
-    cell.mkdir(parents=True)
-    from hdsl.runtime.runconfig import load_run_config
-    from hdsl.runtime.storage import write_json
-
-    # a run directory that matches, with garbage for a checkpoint
+    # a finished run; then its cell is made to look interrupted, with garbage for a checkpoint
     argv = ["evolve", "--out", str(out), *TINY]
     p = subprocess.run([sys.executable, "-m", "hdsl", *argv, "--set", "ga.generations=1", "--cells", "1x1"], capture_output=True, text=True, timeout=900)
     assert p.returncode == 0, p.stderr
@@ -104,7 +100,6 @@ def test_a_corrupt_checkpoint_is_reported_not_deleted(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "corrupt checkpoint" in err and "Traceback" not in err
     assert ck.read_bytes() == b"this is not a checkpoint"
-    del load_run_config, write_json
 
 
 def test_bad_cli_input_exits_2(capsys, tmp_path):

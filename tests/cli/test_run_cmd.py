@@ -1,0 +1,59 @@
+"""hdslc run end to end on a tiny grid: the report exists, and a killed run resumes to the same result."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+TINY = ["--set", "ga.population=6", "--set", "ga.generations=2", "--set", "ga.episodes=6",
+        "--set", "stage1.library=3", "--set", "stage1.reeval_episodes=6", "--set", "stage1.table_episodes=8",
+        "--set", "stage1.reds=[1,2]", "--set", "stage1.blues=[1,2]",
+        "--set", "pipeline.reds=[3]", "--set", "pipeline.ratios=[1.0]", "--set", "pipeline.k=2",
+        "--set", "pipeline.allocations=2", "--set", "pipeline.population=6", "--set", "pipeline.episodes=6",
+        "--set", "pipeline.rounds=2", "--set", "pipeline.heldout_episodes=16", "--set", "pipeline.baseline_population=6", "-q"]
+
+
+def _run(out):
+    return subprocess.Popen([sys.executable, "-m", "hdsl", "run", "--out", str(out), *TINY],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+@pytest.fixture(scope="module")
+def full_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run") / "r"
+    p = _run(out)
+    _, err = p.communicate(timeout=1500)
+    assert p.returncode == 0, err
+    return out
+
+
+def test_the_report_holds_every_figure(full_run):
+    page = (full_run / "index.html").read_text()
+    for name in ("heatmaps", "learning_curves", "cooccurrence_R3_B3", "best_R3_B3_launch"):
+        assert name in page
+    rows = json.loads((full_run / "summary.json").read_text())["rows"]
+    assert {r["method"] for r in rows} == {"random", "flat GA", "Stage 3", "Stage 4"}
+    for r in rows:
+        assert 0 <= r["top10_ci95"][0] <= r["top10"] <= r["top10_ci95"][1] <= 1
+        assert r["episodes"] == 16
+
+
+def test_a_killed_pipeline_resumes_to_the_same_result(full_run, tmp_path):
+    out = tmp_path / "k"
+    p = _run(out)
+    deadline = time.time() + 1200
+    while time.time() < deadline and p.poll() is None and not list(out.glob("pipeline/*/rounds.npz")):
+        time.sleep(0.2)
+    if p.poll() is None:
+        os.kill(p.pid, signal.SIGKILL)
+    p.wait(timeout=60)
+    p2 = _run(out)
+    _, err = p2.communicate(timeout=1500)
+    assert p2.returncode == 0, err
+    a = json.loads((full_run / "summary.json").read_text())["rows"]
+    b = json.loads((out / "summary.json").read_text())["rows"]
+    assert a == b

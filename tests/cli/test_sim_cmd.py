@@ -1,0 +1,26 @@
+"""hdslc sim renders an engagement; bad teams are usage errors."""
+
+import json
+
+from hdsl.cli import main
+
+
+def test_sim_renders_pngs_and_reports(tmp_path, capsys):
+    out = tmp_path / "sim"
+    assert main(["sim", "--reds", "2", "--team", "chase:0, predictive_interception:1", "--no-gif", "--out", str(out), "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert {"win", "cause", "end_step", "team", "files"} <= set(data)
+    assert [a["heuristic"] for a in data["team"]] == ["chase", "predictive_interception"]
+    assert (out / "episode_launch.png").stat().st_size > 1000
+    assert (out / "episode_later.png").stat().st_size > 1000
+
+
+def test_sim_team_errors_are_located(tmp_path, capsys):
+    assert main(["sim", "--reds", "2", "--team", "chse:0", "--out", str(tmp_path)]) == 2
+    assert "did you mean 'chase'" in capsys.readouterr().err
+    assert main(["sim", "--reds", "2", "--team", "chase:99", "--out", str(tmp_path)]) == 2
+    assert main(["sim", "--reds", "0", "--random", "--blues", "2", "--out", str(tmp_path)]) == 2
+    bad = tmp_path / "team.json"
+    bad.write_text('{"agents": [{"heuristic": "chase", "params": {"pick": 9}}]}')
+    assert main(["sim", "--reds", "2", "--team-file", str(bad), "--out", str(tmp_path)]) == 2
+    assert "outside 0..4" in capsys.readouterr().err
