@@ -13,6 +13,7 @@ from hdsl.cli import main
 from hdsl.dsl.checker import check_source
 from hdsl.dsl.formatter import format_module
 from hdsl.dsl.parser import parse
+from hdsl.runtime import storage as storage_mod
 from hdsl.runtime.llm import ingest as ingest_mod
 from hdsl.runtime.llm.extract import extract
 from hdsl.runtime.llm.ingest import ACCEPTED, DUPLICATE, REJECTED, Ingester, Provenance, canonical_key, content_hash
@@ -141,7 +142,7 @@ def test_a_failed_write_leaves_nothing_behind(tmp_path, monkeypatch):
     def boom(src, dst):
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(ingest_mod.os, "replace", boom)
+    monkeypatch.setattr(storage_mod.os, "replace", boom)
     with pytest.raises(OSError):
         Ingester(tmp_path, Provenance("r.md")).ingest_text(BASE, "r.md")
     assert list(tmp_path.iterdir()) == []
@@ -222,7 +223,7 @@ def test_cli_ingest_unwritable_dir_is_exit_2(tmp_path, capsys, monkeypatch):
     def boom(src, dst):
         raise PermissionError(13, "Permission denied")
 
-    monkeypatch.setattr(ingest_mod.os, "replace", boom)
+    monkeypatch.setattr(storage_mod.os, "replace", boom)
     assert main(["llm", "ingest", str(f), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert "cannot write" in err and "Traceback" not in err
