@@ -1,0 +1,403 @@
+"""Simulator benchmark: useful agent-steps per second of four simulators of the same
+engagement model, side by side in one run.
+
+    python bench/sim.py                              # the matrix 5x8, 10x15, 30x45 at 1,024 and 8,192 episodes
+    python bench/sim.py --scenario 10x15 --episodes 8192 [--json]
+    python bench/sim.py --quick                      # a small matrix (2x3 and 5x8 at 256 episodes)
+    python bench/sim.py --breakdown --scenario 10x15 # + XLA cost of each heuristic alone
+
+A scenario RxB is R reds (the sinusoid attacker) against B blues (random
+chromosomes over the heuristic table, one sub-team). The simulators:
+
+  oo           bench/oo_sim.py: object-oriented Python, one episode at a time, a
+               class per heuristic (the reference interpreter) per agent per step.
+               Its rate does not depend on the batch, so it is timed on a few
+               episodes (a time budget per scenario, --oo-seconds) and the same
+               measurement serves every batch size of the scenario.
+  numpy        bench/numpy_sim.py: vectorised NumPy over (episodes, agents), the
+               11 heuristics written by hand, agents grouped by heuristic.
+  hdsl         runtime.sim.evaluate_population with the compiled table of all 11
+               shipped heuristics (every heuristic computed for every agent,
+               selected by hid: branch-free), random chromosomes; compiled ahead
+               of time (lower().compile(), reported as compile_s), then timed.
+  hdsl_single  the same with a table of ONE heuristic (predictive_interception):
+               what the full table costs against a single-heuristic run.
+
+Definition (printed with the results): agent_steps = (reds + blues) x steps of
+each episode until it ends, summed over the episodes timed (finished episodes
+no longer count; agents that died inside a running episode still do); the rate
+is agent_steps / wall-clock seconds. Every simulator runs its own episodes
+(their mean lengths are printed: they must agree, the model being the same).
+
+Also printed: XLA's cost analysis of one vmapped simulator step (flops and
+transcendentals per episode-step), the fraction of this machine's peak that
+the measured hdsl rate implies (peak measured in the same run: a dense float32
+matmul, and a fused elementwise multiply-add), and the peak RSS of the process.
+
+In the default matrix, a measurement whose projected time (from the same
+scenario's 1,024-episode rate) exceeds its budget is timed on fewer episodes
+(--hdsl-seconds, --numpy-seconds; the rows say how many were timed, and reuse
+a measurement rather than repeat it). A single --scenario/--episodes run times
+every simulator except oo on the full batch unless the budgets are given.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import resource
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+DEFINITION = ("agent_steps = (reds + blues) x steps of each episode until it ends, summed over the episodes "
+              "timed (finished episodes no longer count; agents that died in a running episode still do); "
+              "rate = agent_steps / wall-clock seconds")
+SINGLE = "predictive_interception"
+
+
+def log(*a):
+    print(*a, file=sys.stderr, flush=True)
+
+
+def rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+# ---------------------------------------------------------------- inputs
+
+
+def random_chromosomes(table, n_reds: int, n_blues: int, n: int, seed: int, n_warehouses: int):
+    """n random chromosomes over the whole table (every gene uniform, as
+    chromosome.random_population draws them, from NumPy so nothing compiles)."""
+    from hdsl.runtime import chromosome as C
+
+    rng = np.random.default_rng(seed)
+    return C.Chromosome(
+        hid=rng.integers(0, len(table.names), (n, n_blues)).astype(np.int32),
+        warehouse=rng.integers(0, n_warehouses, (n, n_blues)).astype(np.int32),
+        igenes=rng.integers(0, C.INT_GENE_SPAN, (n, n_blues, table.n_int)).astype(np.int32),
+        fgenes=rng.random((n, n_blues, table.n_float), dtype=np.float32),
+        squad=np.zeros((n, n_blues), np.int32), group_sizes=np.full((n, 1), n_reds, np.int32), n_reds=n_reds)
+
+
+def per_episode(pop, n_episodes: int):
+    """Chromosome of each of n_episodes episodes: episode e runs member e mod P."""
+    from hdsl.runtime import chromosome as C
+
+    p = pop.hid.shape[0]
+    idx = np.arange(n_episodes) % p
+    return C.Chromosome(*(np.asarray(getattr(pop, f))[idx] for f in
+                          ("hid", "warehouse", "igenes", "fgenes", "squad", "group_sizes")), n_reds=pop.n_reds)
+
+
+def take(pop, i):
+    from hdsl.runtime import chromosome as C
+
+    return C.Chromosome(*(np.asarray(getattr(pop, f))[i] for f in
+                          ("hid", "warehouse", "igenes", "fgenes", "squad", "group_sizes")), n_reds=pop.n_reds)
+
+
+# ---------------------------------------------------------------- peak
+
+
+def measure_peak() -> dict:
+    """This machine's float32 peak, two ways: a dense matmul (XLA dot) and a fused
+    elementwise multiply-add over arrays that fit in cache."""
+    n = 1024
+    a = jnp.asarray(np.random.default_rng(0).random((n, n), dtype=np.float32))
+    mm = jax.jit(lambda x: x @ x)
+    mm(a).block_until_ready()
+    best = math.inf
+    for _ in range(5):
+        t0 = time.perf_counter()
+        mm(a).block_until_ready()
+        best = min(best, time.perf_counter() - t0)
+    matmul = 2 * n ** 3 / best / 1e9
+
+    m, iters = 1 << 16, 2000  # 256 KB per array: in cache, so it measures arithmetic, not memory
+
+    @jax.jit
+    def fma(x):
+        return jax.lax.fori_loop(0, iters, lambda i, y: y * np.float32(0.999) + np.float32(0.001), x)
+
+    x = jnp.ones((m,), jnp.float32)
+    fma(x).block_until_ready()
+    best = math.inf
+    for _ in range(3):
+        t0 = time.perf_counter()
+        fma(x).block_until_ready()
+        best = min(best, time.perf_counter() - t0)
+    return {"matmul_gflops": round(matmul, 2), "fma_gflops": round(2 * m * iters / best / 1e9, 2)}
+
+
+# ---------------------------------------------------------------- the simulators
+
+
+def time_oo(library, config, n_reds, n_blues, pop, seconds: float, seed: int) -> dict:
+    import oo_sim
+
+    from hdsl.runtime import sim
+
+    blue, red = library
+    keys = sim.episode_keys(jax.random.key(seed), 64)
+    chroms = [take(pop, i % pop.hid.shape[0]) for i in range(64)]
+    # warm-up (untimed): the eager jax.random calls of the launch and the draws compile on first use
+    oo_sim.run_episodes(keys[:1], chroms[:1], blue, red, config, max_seconds=0.0)
+    outcomes, agent_steps, wall = oo_sim.run_episodes(keys, chroms, blue, red, config, max_seconds=seconds)
+    return {"agent_steps": agent_steps, "seconds": wall, "episodes": len(outcomes),
+            "partial_episode": agent_steps > sum(o.steps for o in outcomes) * (n_reds + n_blues),
+            "rate": agent_steps / wall,
+            "mean_steps": float(np.mean([o.steps for o in outcomes])) if outcomes else None}
+
+
+def time_numpy(config, n_reds, n_blues, pop, n_episodes: int, seed: int) -> dict:
+    import numpy_sim
+
+    chroms = per_episode(pop, n_episodes)
+    ns = numpy_sim.NumpySim(config)
+    t0 = time.perf_counter()
+    out = ns.run(chroms, n_episodes, seed=seed)
+    wall = time.perf_counter() - t0
+    agent_steps = int(out.steps.sum()) * (n_reds + n_blues)
+    return {"agent_steps": agent_steps, "seconds": wall, "episodes": n_episodes, "rate": agent_steps / wall,
+            "win_rate": float(out.win.mean()), "mean_steps": float(out.steps.mean())}
+
+
+def time_hdsl(tables, config, n_reds, n_blues, pop, n_episodes: int, seed: int, chunk: int) -> dict:
+    from hdsl.runtime import sim
+
+    p = math.gcd(n_episodes, pop.hid.shape[0])
+    pop = take(pop, np.arange(p))
+    per = n_episodes // p
+    pop = jax.tree_util.tree_map(jnp.asarray, pop)
+    key = jax.random.key(seed)
+    sim.check_inputs(pop, tables)
+    fn = jax.jit(lambda k, c: sim.evaluate_population(k, c, per, tables, config, chunk=chunk))
+    t0 = time.perf_counter()
+    compiled = fn.lower(key, pop).compile()
+    compile_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    ev = compiled(key, pop)
+    steps = np.asarray(jax.block_until_ready(ev.outcomes.steps))
+    wall = time.perf_counter() - t0
+    agent_steps = int(steps.sum()) * (n_reds + n_blues)
+    return {"agent_steps": agent_steps, "seconds": wall, "episodes": n_episodes, "rate": agent_steps / wall,
+            "compile_s": compile_s, "win_rate": float(np.asarray(ev.win_rate).mean()),
+            "mean_steps": float(steps.mean()), "chromosomes": p}
+
+
+def step_cost(tables, config, n_reds, n_blues, pop, batch: int = 256) -> dict:
+    """XLA's cost analysis of one simulator step vmapped over `batch` episodes, per episode-step."""
+    from hdsl.runtime import sim
+
+    pop = jax.tree_util.tree_map(jnp.asarray, take(pop, np.arange(batch) % pop.hid.shape[0]))
+    keys = sim.episode_keys(jax.random.key(0), batch)
+    states = jax.eval_shape(jax.vmap(lambda k, c: sim.reset(k, c, tables, config)), keys, pop)
+    if hasattr(sim, "_step") and hasattr(sim, "split_episode_key"):  # the pool's per-step work
+        ekeys = jax.eval_shape(jax.vmap(sim.split_episode_key), keys)
+        fn = jax.vmap(lambda k, s, c: sim._step(k, s, c, tables, config))
+        args = (ekeys, states, pop)
+    else:
+        fn = jax.vmap(lambda k, s, c: sim.step(k, s, c, tables, config))
+        args = (keys, states, pop)
+    t0 = time.perf_counter()
+    cost = jax.jit(fn).lower(*args).compile().cost_analysis()
+    took = time.perf_counter() - t0
+    if isinstance(cost, (list, tuple)):
+        cost = cost[0]
+    cost = cost or {}
+    return {"flops_per_episode_step": cost.get("flops", float("nan")) / batch,
+            "transcendentals_per_episode_step": cost.get("transcendentals", float("nan")) / batch,
+            "bytes_per_episode_step": cost.get("bytes accessed", float("nan")) / batch,
+            "analysis_compile_s": round(took, 2)}
+
+
+# ---------------------------------------------------------------- one row
+
+
+def xla_fraction(cost: dict, rate_agent_steps: float, n_agents: int, peak: dict) -> dict:
+    eps = rate_agent_steps / n_agents  # episode-steps per second
+    gflops = cost["flops_per_episode_step"] * eps / 1e9
+    return dict(cost, achieved_gflops=round(gflops, 3),
+                fraction_of_matmul_peak=round(gflops / peak["matmul_gflops"], 4),
+                fraction_of_fma_peak=round(gflops / peak["fma_gflops"], 4))
+
+
+def project(rate: float | None, n_agents: int, mean_steps: float | None, budget: float, episodes: int,
+            floor: int) -> int:
+    """The most episodes (halving from `episodes`, not below floor) expected to fit the budget."""
+    if rate is None or mean_steps is None or not math.isfinite(budget):
+        return episodes
+    e = episodes
+    while e > floor and e * mean_steps * n_agents / rate > budget:
+        e //= 2
+    return max(e, min(floor, episodes))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--scenario", action="append", help="RxB (reds x blues); repeatable")
+    ap.add_argument("--episodes", type=int, action="append", help="batch size; repeatable")
+    ap.add_argument("--quick", action="store_true", help="a small matrix: 2x3 and 5x8 at 256 episodes")
+    ap.add_argument("--json", action="store_true", help="print a JSON array, one object per scenario and size")
+    ap.add_argument("--oo-seconds", type=float, default=None, help="OO time budget per scenario (default 6; quick 3)")
+    ap.add_argument("--numpy-seconds", type=float, default=None,
+                    help="numpy budget per measurement (default: 20 in the matrix, none for one row)")
+    ap.add_argument("--hdsl-seconds", type=float, default=None,
+                    help="hdsl budget per measurement (default: 45 in the matrix, none for one row)")
+    ap.add_argument("--chunk", type=int, default=4096, help="evaluate_population's pool size (default 4096)")
+    ap.add_argument("--chromosomes", type=int, default=64, help="random chromosomes per row (default 64)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--breakdown", action="store_true", help="also XLA's cost of each heuristic alone")
+    args = ap.parse_args(argv)
+
+    from hdsl.compiler.table import build_table
+    from hdsl.heuristics import library_paths
+    from hdsl.runtime import sim
+    from hdsl.runtime.config import SimConfig
+
+    matrix = not (args.scenario and args.episodes)
+    scenarios = args.scenario or (["2x3", "5x8"] if args.quick else ["5x8", "10x15", "30x45"])
+    sizes = sorted(args.episodes or ([256] if args.quick else [1024, 8192]))
+    oo_seconds = args.oo_seconds if args.oo_seconds is not None else (3.0 if args.quick else 6.0)
+    np_budget = args.numpy_seconds if args.numpy_seconds is not None else (20.0 if matrix else math.inf)
+    hdsl_budget = args.hdsl_seconds if args.hdsl_seconds is not None else (45.0 if matrix else math.inf)
+
+    config = SimConfig()
+    t_start = time.perf_counter()
+    load0 = os.getloadavg()
+    log(f"bench/sim.py: scenarios {scenarios}, episodes {sizes}; {DEFINITION}")
+    blue = build_table(paths=library_paths())
+    red = sim.default_red_table()
+    single = blue.subset([SINGLE])
+    tables, tables_single = sim.Tables(blue, red), sim.Tables(single, red)
+    log("measuring this machine's peak ...")
+    peak = measure_peak()
+    log(f"  peak: {peak}")
+
+    rows = []
+    for scen in scenarios:
+        n_reds, n_blues = (int(x) for x in scen.lower().split("x"))
+        n_agents = n_reds + n_blues
+        pop = random_chromosomes(blue, n_reds, n_blues, args.chromosomes, args.seed + n_reds * 1000 + n_blues,
+                                 config.n_warehouses)
+        pop_single = random_chromosomes(single, n_reds, n_blues, args.chromosomes, args.seed + 7, config.n_warehouses)
+        log(f"[{scen}] oo: {oo_seconds:g} s budget ...")
+        oo = time_oo((blue, red), config, n_reds, n_blues, pop, oo_seconds, args.seed)
+        log(f"  oo: {oo['rate']:.0f} agent-steps/s ({oo['episodes']} episodes"
+            f"{' + part of one' if oo['partial_episode'] else ''} in {oo['seconds']:.1f} s)")
+        log(f"[{scen}] XLA cost analysis ...")
+        cost = step_cost(tables, config, n_reds, n_blues, pop)
+        cost_single = step_cost(tables_single, config, n_reds, n_blues, pop_single)
+        done: dict[str, dict[int, dict]] = {"numpy": {}, "hdsl": {}, "hdsl_single": {}}
+
+        def measure(name, episodes, budget, floor, run, first_cap=None):
+            prev = max(done[name].values(), key=lambda r: r["episodes"], default=None)
+            if prev is None and first_cap is not None and math.isfinite(budget):
+                episodes_ = min(episodes, first_cap)
+            else:
+                episodes_ = episodes
+            e = project(prev["rate"] if prev else None, n_agents, prev["mean_steps"] if prev else None, budget,
+                        episodes_, floor)
+            if e in done[name]:
+                return done[name][e]
+            log(f"[{scen}] {name}: {e} episodes ...")
+            r = run(e)
+            done[name][e] = r
+            log(f"  {name}: {r['rate']:.0f} agent-steps/s ({e} episodes, {r['seconds']:.1f} s"
+                + (f", compiled in {r['compile_s']:.1f} s" if "compile_s" in r else "") + ")")
+            return r
+
+        for episodes in sizes:
+            # numpy: the first measurement of a scenario on at most ~300k (episode, blue, red) cells
+            first = max(64, 1 << int(math.log2(max(1, 300_000 // (n_reds * n_blues)))))
+            nm = measure("numpy", episodes, np_budget, min(64, episodes),
+                         lambda e: time_numpy(config, n_reds, n_blues, pop, e, args.seed + 1), first_cap=first)
+            hd = measure("hdsl", episodes, hdsl_budget, min(1024, episodes),
+                         lambda e: time_hdsl(tables, config, n_reds, n_blues, pop, e, args.seed + 2, args.chunk))
+            hs = measure("hdsl_single", episodes, hdsl_budget, min(1024, episodes),
+                         lambda e: time_hdsl(tables_single, config, n_reds, n_blues, pop_single, e, args.seed + 2,
+                                             args.chunk))
+            row = {
+                "scenario": scen, "reds": n_reds, "blues": n_blues, "episodes": episodes,
+                "agent_steps_per_s": {"oo": round(oo["rate"], 1), "numpy": round(nm["rate"], 1),
+                                      "hdsl": round(hd["rate"], 1), "hdsl_single": round(hs["rate"], 1)},
+                "ratio_vs_oo": round(hd["rate"] / oo["rate"], 2),
+                "ratio_vs_numpy": round(hd["rate"] / nm["rate"], 3),
+                "single_over_full": round(hs["rate"] / hd["rate"], 3),
+                "compile_s": round(hd["compile_s"], 2), "compile_s_single": round(hs["compile_s"], 2),
+                "timed_episodes": {"oo": oo["episodes"], "numpy": nm["episodes"], "hdsl": hd["episodes"],
+                                   "hdsl_single": hs["episodes"]},
+                "seconds": {"oo": round(oo["seconds"], 2), "numpy": round(nm["seconds"], 2),
+                            "hdsl": round(hd["seconds"], 2), "hdsl_single": round(hs["seconds"], 2)},
+                "mean_steps": {"oo": oo["mean_steps"], "numpy": round(nm["mean_steps"], 2),
+                               "hdsl": round(hd["mean_steps"], 2), "hdsl_single": round(hs["mean_steps"], 2)},
+                "win_rate": {"numpy": round(nm["win_rate"], 4), "hdsl": round(hd["win_rate"], 4),
+                             "hdsl_single": round(hs["win_rate"], 4)},
+                "xla": xla_fraction(cost, hd["rate"], n_agents, peak),
+                "xla_single": xla_fraction(cost_single, hs["rate"], n_agents, peak),
+                "peak": peak,
+                "peak_rss_mb": round(rss_mb(), 1),
+                "definition": DEFINITION,
+                "notes": (f"oo timed on {oo['episodes']} episode(s) within {oo_seconds:g} s, the same measurement "
+                          f"for every batch size (its rate does not depend on the batch); hdsl = full "
+                          f"{len(blue.names)}-heuristic table, hdsl_single = {SINGLE} alone, both via "
+                          f"evaluate_population (pool of {args.chunk} slots), {args.chromosomes} random chromosomes x "
+                          f"episodes / {args.chromosomes} shared episodes each (common random numbers: hdsl's win "
+                          f"rate and mean steps come from fewer distinct launches than numpy's independent episodes)"),
+            }
+            for k, want in (("numpy", nm), ("hdsl", hd), ("hdsl_single", hs)):
+                if want["episodes"] != episodes:
+                    row["notes"] += f"; {k} timed on {want['episodes']} episodes (budget)"
+            rows.append(row)
+        if args.breakdown:
+            rows[-1]["breakdown"] = {}
+            for name in blue.names:
+                t = blue.subset([name])
+                c = step_cost(sim.Tables(t, red), config, n_reds, n_blues,
+                              random_chromosomes(t, n_reds, n_blues, 8, 1, config.n_warehouses))
+                rows[-1]["breakdown"][name] = {k: round(v, 1) for k, v in c.items()}
+                log(f"  {name}: {c['flops_per_episode_step']:.0f} flops, "
+                    f"{c['transcendentals_per_episode_step']:.0f} transcendentals per episode-step")
+
+    total = time.perf_counter() - t_start
+    log(f"done in {total:.0f} s; load average {load0} at the start, {os.getloadavg()} at the end "
+        f"(the CPU is shared: rates are noisy)")
+    for r in rows:
+        r["bench_total_s"] = round(total, 1)
+        r["load_average"] = [round(x, 2) for x in load0]
+    if args.json:
+        print(json.dumps(rows, indent=1))
+    else:
+        print(DEFINITION)
+        print(f"peak: dense f32 matmul {peak['matmul_gflops']} GFLOP/s, fused f32 multiply-add "
+              f"{peak['fma_gflops']} GFLOP/s")
+        hdr = (f"{'scenario':>8} {'episodes':>8} | {'oo':>8} {'numpy':>9} {'hdsl':>9} {'single':>9} | "
+               f"{'hdsl/oo':>7} {'hdsl/np':>7} {'sgl/full':>8} | {'compile':>7} | {'flop/es':>8} {'trans/es':>8} "
+               f"{'%matmul':>7} {'%fma':>6} | {'rss MB':>7}")
+        print(hdr)
+        for r in rows:
+            a, x = r["agent_steps_per_s"], r["xla"]
+            print(f"{r['scenario']:>8} {r['episodes']:>8} | {a['oo']:>8.0f} {a['numpy']:>9.0f} {a['hdsl']:>9.0f} "
+                  f"{a['hdsl_single']:>9.0f} | {r['ratio_vs_oo']:>7.1f} {r['ratio_vs_numpy']:>7.2f} "
+                  f"{r['single_over_full']:>8.2f} | {r['compile_s']:>7.1f} | {x['flops_per_episode_step']:>8.0f} "
+                  f"{x['transcendentals_per_episode_step']:>8.0f} {100 * x['fraction_of_matmul_peak']:>6.2f}% "
+                  f"{100 * x['fraction_of_fma_peak']:>5.1f}% | {r['peak_rss_mb']:>7.0f}")
+            print(f"{'':>18}  timed episodes {r['timed_episodes']}; mean steps {r['mean_steps']}; "
+                  f"win rate {r['win_rate']}")
+        print("notes: " + rows[0]["notes"] if rows else "")
+        print(f"total {total:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
