@@ -585,6 +585,7 @@ def run_episodes(keys, chromosomes, blue_table, red_table, config, *, max_second
     import time
 
     blue_classes, red_classes = policy_classes(blue_table), policy_classes(red_table)
+    keys, chromosomes = list(keys), list(chromosomes)  # unstacking a key array compiles: not in the timing
     outcomes, agent_steps = [], 0
     t0 = time.perf_counter()
     for key, chrom in zip(keys, chromosomes):

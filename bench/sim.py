@@ -26,8 +26,16 @@ chromosomes over the heuristic table, one sub-team). The simulators:
 Definition (printed with the results): agent_steps = (reds + blues) x steps of
 each episode until it ends, summed over the episodes timed (finished episodes
 no longer count; agents that died inside a running episode still do); the rate
-is agent_steps / wall-clock seconds. Every simulator runs its own episodes
-(their mean lengths are printed: they must agree, the model being the same).
+is agent_steps / wall-clock seconds. Every simulator runs its own episodes;
+their mean lengths and win rates are printed and agree within sampling noise
+(hdsl's 64 teams share their episodes, common random numbers, so its numbers
+rest on fewer distinct launches than numpy's independent episodes).
+
+--chunk is evaluate_population's pool size (default 4096, the product's
+default). With 8,192 episodes on 4,096 slots the pool's tail (slots idle but
+still stepped once the work list is empty, and up to block - 1 steps after each
+end) leaves ~57% of slot-steps useful; --chunk 1024 measured ~1.4x faster at
+10x15 on this CPU.
 
 Also printed: XLA's cost analysis of one vmapped simulator step (flops and
 transcendentals per episode-step), the fraction of this machine's peak that
@@ -148,7 +156,7 @@ def time_oo(library, config, n_reds, n_blues, pop, seconds: float, seed: int) ->
     from hdsl.runtime import sim
 
     blue, red = library
-    keys = sim.episode_keys(jax.random.key(seed), 64)
+    keys = list(sim.episode_keys(jax.random.key(seed), 64))
     chroms = [take(pop, i % pop.hid.shape[0]) for i in range(64)]
     # warm-up (untimed): the eager jax.random calls of the launch and the draws compile on first use
     oo_sim.run_episodes(keys[:1], chroms[:1], blue, red, config, max_seconds=0.0)
@@ -249,15 +257,16 @@ def main(argv=None) -> int:
     ap.add_argument("--episodes", type=int, action="append", help="batch size; repeatable")
     ap.add_argument("--quick", action="store_true", help="a small matrix: 2x3 and 5x8 at 256 episodes")
     ap.add_argument("--json", action="store_true", help="print a JSON array, one object per scenario and size")
-    ap.add_argument("--oo-seconds", type=float, default=None, help="OO time budget per scenario (default 6; quick 3)")
+    ap.add_argument("--oo-seconds", type=float, default=None, help="OO time budget per scenario (default 5; quick 3)")
     ap.add_argument("--numpy-seconds", type=float, default=None,
-                    help="numpy budget per measurement (default: 20 in the matrix, none for one row)")
+                    help="numpy budget per measurement (default: 15 in the matrix, none for one row)")
     ap.add_argument("--hdsl-seconds", type=float, default=None,
-                    help="hdsl budget per measurement (default: 45 in the matrix, none for one row)")
+                    help="hdsl budget per measurement (default: 30 in the matrix, none for one row)")
     ap.add_argument("--chunk", type=int, default=4096, help="evaluate_population's pool size (default 4096)")
     ap.add_argument("--chromosomes", type=int, default=64, help="random chromosomes per row (default 64)")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--breakdown", action="store_true", help="also XLA's cost of each heuristic alone")
+    ap.add_argument("--breakdown", action="store_true",
+                    help="also XLA's cost of the single-heuristic table and of each heuristic alone")
     args = ap.parse_args(argv)
 
     from hdsl.compiler.table import build_table
@@ -268,9 +277,9 @@ def main(argv=None) -> int:
     matrix = not (args.scenario and args.episodes)
     scenarios = args.scenario or (["2x3", "5x8"] if args.quick else ["5x8", "10x15", "30x45"])
     sizes = sorted(args.episodes or ([256] if args.quick else [1024, 8192]))
-    oo_seconds = args.oo_seconds if args.oo_seconds is not None else (3.0 if args.quick else 6.0)
-    np_budget = args.numpy_seconds if args.numpy_seconds is not None else (20.0 if matrix else math.inf)
-    hdsl_budget = args.hdsl_seconds if args.hdsl_seconds is not None else (45.0 if matrix else math.inf)
+    oo_seconds = args.oo_seconds if args.oo_seconds is not None else (3.0 if args.quick else 5.0)
+    np_budget = args.numpy_seconds if args.numpy_seconds is not None else (15.0 if matrix else math.inf)
+    hdsl_budget = args.hdsl_seconds if args.hdsl_seconds is not None else (30.0 if matrix else math.inf)
 
     config = SimConfig()
     t_start = time.perf_counter()
@@ -297,7 +306,7 @@ def main(argv=None) -> int:
             f"{' + part of one' if oo['partial_episode'] else ''} in {oo['seconds']:.1f} s)")
         log(f"[{scen}] XLA cost analysis ...")
         cost = step_cost(tables, config, n_reds, n_blues, pop)
-        cost_single = step_cost(tables_single, config, n_reds, n_blues, pop_single)
+        cost_single = step_cost(tables_single, config, n_reds, n_blues, pop_single) if args.breakdown else None
         done: dict[str, dict[int, dict]] = {"numpy": {}, "hdsl": {}, "hdsl_single": {}}
 
         def measure(name, episodes, budget, floor, run, first_cap=None):
@@ -344,7 +353,7 @@ def main(argv=None) -> int:
                 "win_rate": {"numpy": round(nm["win_rate"], 4), "hdsl": round(hd["win_rate"], 4),
                              "hdsl_single": round(hs["win_rate"], 4)},
                 "xla": xla_fraction(cost, hd["rate"], n_agents, peak),
-                "xla_single": xla_fraction(cost_single, hs["rate"], n_agents, peak),
+                "xla_single": xla_fraction(cost_single, hs["rate"], n_agents, peak) if cost_single else None,
                 "peak": peak,
                 "peak_rss_mb": round(rss_mb(), 1),
                 "definition": DEFINITION,
