@@ -19,8 +19,9 @@ contiguous runs of lengths group_sizes[0], group_sizes[1], ... in sub-team order
 sub-team 0 gets the first run (the reds nearest bearing 0 going counterclockwise),
 sub-team 1 the next, and so on. So every sub-team faces one angular sector of the
 attack. Empty groups (size 0) get no red. A red's slot is its position within its
-run. If the sizes sum to less than R (an invalid chromosome; `validate` rejects
-it), the leftover reds go to the last group.
+run. If the sizes sum to less than R, the simulator treats the reds beyond
+the sum as absent (dead from launch): padding, so teams of several sizes share
+one compiled shape; blues with squad -1 are absent likewise.
 
 Shapes: one chromosome has arrays (N,), (N, n_int), (N, n_float), (G,); a batch
 (population) of them has a leading axis (P, ...). `n_reds` is static metadata
