@@ -17,9 +17,10 @@ chromosomes over the heuristic table, one sub-team). The simulators:
   numpy        bench/numpy_sim.py: vectorised NumPy over (episodes, agents), the
                11 heuristics written by hand, agents grouped by heuristic.
   hdsl         runtime.sim.evaluate_population with the compiled table of all 11
-               shipped heuristics (every heuristic computed for every agent,
-               selected by hid: branch-free), random chromosomes; compiled ahead
-               of time (lower().compile(), reported as compile_s), then timed.
+               shipped heuristics, random chromosomes: the pool's batch-last step
+               with the grouped dispatch (each program run only on the agents
+               whose hid names it; prelude._dispatch_grouped); compiled ahead of
+               time (lower().compile(), reported as compile_s), then timed.
   hdsl_single  the same with a table of ONE heuristic (predictive_interception):
                what the full table costs against a single-heuristic run.
 
@@ -31,16 +32,17 @@ their mean lengths and win rates are printed and agree within sampling noise
 (hdsl's 64 teams share their episodes, common random numbers, so its numbers
 rest on fewer distinct launches than numpy's independent episodes).
 
---chunk is evaluate_population's pool size (default 4096, the product's
-default). With 8,192 episodes on 4,096 slots the pool's tail (slots idle but
-still stepped once the work list is empty, and up to block - 1 steps after each
-end) leaves ~57% of slot-steps useful; --chunk 1024 measured ~1.4x faster at
-10x15 on this CPU.
+--chunk is evaluate_population's pool size (default 1024, the product's
+default). The pool's tail (slots idle but still stepped once the work list is
+empty, and up to block - 1 steps after each end) costs about a quarter of the
+slot-steps at 10x15 with 8,192 episodes on 1,024 slots.
 
 Also printed: XLA's cost analysis of one vmapped simulator step (flops and
 transcendentals per episode-step), the fraction of this machine's peak that
 the measured hdsl rate implies (peak measured in the same run: a dense float32
 matmul, and a fused elementwise multiply-add), and the peak RSS of the process.
+XLA counts a while loop's body once, so with the grouped dispatch the flops are a
+lower bound and so is the implied fraction of peak.
 
 In the default matrix, a measurement whose projected time (from the same
 scenario's 1,024-episode rate) exceeds its budget is timed on fewer episodes
@@ -204,21 +206,22 @@ def time_hdsl(tables, config, n_reds, n_blues, pop, n_episodes: int, seed: int, 
 
 
 def step_cost(tables, config, n_reds, n_blues, pop, batch: int = 256) -> dict:
-    """XLA's cost analysis of one simulator step vmapped over `batch` episodes, per episode-step."""
+    """XLA's cost analysis of one simulator step of a batch-last pool of `batch`
+    episode slots (the pool's per-step work), per episode-step.
+
+    XLA counts the body of a while loop once, whatever its trip count: the
+    grouped dispatch (a loop over calls of each program) and the rank loop are
+    therefore under-counted, so the flops are a lower bound on the work done."""
     from hdsl.runtime import sim
 
     pop = jax.tree_util.tree_map(jnp.asarray, take(pop, np.arange(batch) % pop.hid.shape[0]))
     keys = sim.episode_keys(jax.random.key(0), batch)
-    states = jax.eval_shape(jax.vmap(lambda k, c: sim.reset(k, c, tables, config)), keys, pop)
-    if hasattr(sim, "_step") and hasattr(sim, "split_episode_key"):  # the pool's per-step work
-        ekeys = jax.eval_shape(jax.vmap(sim.split_episode_key), keys)
-        fn = jax.vmap(lambda k, s, c: sim._step(k, s, c, tables, config))
-        args = (ekeys, states, pop)
-    else:
-        fn = jax.vmap(lambda k, s, c: sim.step(k, s, c, tables, config))
-        args = (keys, states, pop)
+    states = jax.vmap(lambda k, c: sim.reset(k, c, tables, config))(keys, pop)
+    ekeys = jax.vmap(sim.split_episode_key)(keys)
+    ekeys, states, pop = sim._slots_last((ekeys, states, pop))
+    fn = lambda k, s, c: sim._step(k, s, c, tables, config)  # noqa: E731
     t0 = time.perf_counter()
-    cost = jax.jit(fn).lower(*args).compile().cost_analysis()
+    cost = jax.jit(fn).lower(ekeys, states, pop).compile().cost_analysis()
     took = time.perf_counter() - t0
     if isinstance(cost, (list, tuple)):
         cost = cost[0]
@@ -262,7 +265,7 @@ def main(argv=None) -> int:
                     help="numpy budget per measurement (default: 15 in the matrix, none for one row)")
     ap.add_argument("--hdsl-seconds", type=float, default=None,
                     help="hdsl budget per measurement (default: 30 in the matrix, none for one row)")
-    ap.add_argument("--chunk", type=int, default=4096, help="evaluate_population's pool size (default 4096)")
+    ap.add_argument("--chunk", type=int, default=1024, help="evaluate_population's pool size (default 1024)")
     ap.add_argument("--chromosomes", type=int, default=64, help="random chromosomes per row (default 64)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--breakdown", action="store_true",

@@ -1,5 +1,10 @@
 """The branch-free certificate: inspect the jaxpr of every compiled program and
-of the table dispatch, and reject control flow and host callbacks."""
+of the table dispatch, and reject data-dependent control flow and host callbacks.
+
+A `scan` is allowed: its trip count is fixed when the program is traced, so it
+is a counted loop, not a branch (the prelude's `rank` counts, member by member,
+the members before each one; a loop rather than a K x K broadcast, because
+XLA's CPU fusion would recompute the key expression for every pair)."""
 
 from __future__ import annotations
 
@@ -13,7 +18,7 @@ import numpy as np
 from hdsl.compiler.prelude import TeamView, observe
 
 FORBIDDEN = frozenset({
-    "cond", "while", "switch", "scan",
+    "cond", "while", "switch",
     "pure_callback", "io_callback", "debug_callback", "callback", "host_callback", "outside_call",
 })
 

@@ -107,6 +107,7 @@ def module_source(programs: list[CheckedProgram]) -> str:
     uses_key, uses_ekey = key_use(programs)
     parts.append(f"USES_KEY = {uses_key}  # some program draws in a let (a fresh draw each step)")
     parts.append(f"USES_EKEY = {uses_ekey}  # some program draws in a draw (fixed for the episode)")
+    parts.append("BATCH_LAST = True  # act also takes a batch of episodes with the batch axis last (see _dispatch)")
     parts.append("")
     parts.append("")
     parts.append("def act(key, ekey, view, hid, ig, fg):")

@@ -100,7 +100,7 @@ class _Lowerer:
         else:
             turn = self.expr(out.turn, block)
             accel = self.expr(out.accel, block)
-            block.emit(f"return _steer({turn}, {accel})")
+            block.emit(f"return _steer({turn}, {accel}, obs.target)")
         return "\n".join(head + block.lines)
 
     # ------------------------------------------------------------ expressions
@@ -132,7 +132,9 @@ class _Lowerer:
             c = self.expr(e.cond, block)
             a = self.expr(e.then, block)
             b = self.expr(e.else_, block)
-            if self.cp.type_of(e) in (T.AGENT, T.SELF, T.SET):
+            if self.cp.type_of(e) == T.SET:
+                return f"_select_set({c}, {a}, {b})"
+            if self.cp.type_of(e) in (T.AGENT, T.SELF):
                 return f"_select({c}, {a}, {b})"
             return f"jnp.where({c}, {a}, {b})"
         if isinstance(e, A.Call):
@@ -182,7 +184,9 @@ class _Lowerer:
         self.it_names.pop()
         block.emit(f"def {fname}({it}):")
         block.lines.extend(inner.lines)
-        block.emit(f"    return {code}")
+        # the value carries the element's batch axes even when it does not depend on `it`
+        lift = "_each_vec" if self.cp.type_of(e) == T.VEC2 else "_each_value"
+        block.emit(f"    return {lift}({code}, {it}.alive)")
         return f"jax.vmap({fname})({set_var})"
 
 

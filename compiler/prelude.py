@@ -8,6 +8,16 @@
 # Conventions: a heuristic function sees ONE agent (scalars, vec2 as shape (2,),
 # sets as arrays with a leading member axis and an `alive` membership mask);
 # the table vmaps it over agents. Every helper is total: finite in, finite out.
+#
+# Batch-last: every value may also carry trailing batch axes b (the simulator's
+# pool passes b = (S,), S episodes): an agent scalar is (*b,), a vec2 (2, *b), a
+# set field (K, *b) or (K, 2, *b), and `target` is (2, *b') with b' all ones or
+# b. So components and members are leading axes and the episodes are the minor
+# (contiguous) one, which is what XLA's CPU vectoriser needs; with b = () the
+# shapes are exactly the one-agent shapes above. Helpers that build a vec2 from
+# scalars take `target` to learn the rank of b, set helpers reduce over axis 0
+# only, and a per-element value is broadcast to its element's batch axes
+# (`_each_value`), since a constant one has none.
 
 import math
 from typing import NamedTuple
@@ -46,7 +56,7 @@ class TeamView(NamedTuple):
     foe_alive: jax.Array  # (M,) bool
     foe_group: jax.Array  # (M,) int32: the sub-team each foe is allocated to
     foe_max_speed: jax.Array  # ()
-    target: jax.Array  # (2,)
+    target: jax.Array  # (2,); batched views: (2, 1) or (2, S)
     t: jax.Array  # ()
     dt: jax.Array  # ()
 
@@ -109,30 +119,41 @@ class Obs(NamedTuple):
     dt: jax.Array  # ()
 
 
-def observe(view: TeamView, i) -> Obs:
-    """The observation of agent i of a team."""
-    n = view.pos.shape[0]
-    m = view.foe_pos.shape[0]
-    ids = jnp.arange(n, dtype=jnp.int32)
-    squad = view.squad[i]
+_ROW_FIELDS = ("pos", "vel", "heading", "speed", "alive", "spawn_pos", "spawn_heading", "squad", "slot", "squad_size")
+
+
+def _member_ids(alive):
+    """The member index of every row of a set, shaped like its `alive` (K, *b)."""
+    k = alive.shape[0]
+    return jnp.broadcast_to(jnp.arange(k, dtype=jnp.int32).reshape((k,) + (1,) * (alive.ndim - 1)), alive.shape)
+
+
+def _observe(view: TeamView, i, row) -> Obs:
+    """The observation of agent i, whose own fields (row i of the view) are `row`."""
     me = Me(
-        pos=view.pos[i], vel=view.vel[i], heading=view.heading[i], speed=view.speed[i],
-        alive=view.alive[i], index=jnp.int32(i), max_speed=view.max_speed,
+        pos=row["pos"], vel=row["vel"], heading=row["heading"], speed=row["speed"],
+        alive=row["alive"], index=jnp.int32(i), max_speed=view.max_speed,
         min_speed=view.min_speed, turn_rate=view.turn_rate,
-        spawn_pos=view.spawn_pos[i], spawn_heading=view.spawn_heading[i],
-        squad=squad, slot=view.slot[i], squad_size=view.squad_size[i],
+        spawn_pos=row["spawn_pos"], spawn_heading=row["spawn_heading"],
+        squad=row["squad"], slot=row["slot"], squad_size=row["squad_size"],
     )
     foes = AgentSet(
         view.foe_pos, view.foe_vel, view.foe_heading, view.foe_speed, view.foe_alive,
-        jnp.arange(m, dtype=jnp.int32), jnp.broadcast_to(view.foe_max_speed, (m,)),
+        _member_ids(view.foe_alive), jnp.broadcast_to(view.foe_max_speed, view.foe_alive.shape),
     )
+    ids = _member_ids(view.alive)
     team = AgentSet(
         view.pos, view.vel, view.heading, view.speed, view.alive, ids,
-        jnp.broadcast_to(view.max_speed, (n,)),
+        jnp.broadcast_to(view.max_speed, view.alive.shape),
     )
-    allocated = foes._replace(alive=view.foe_alive & (view.foe_group == squad))
-    mates = team._replace(alive=view.alive & (view.squad == squad) & (ids != i))
+    allocated = foes._replace(alive=view.foe_alive & (view.foe_group == row["squad"]))
+    mates = team._replace(alive=view.alive & (view.squad == row["squad"]) & (ids != i))
     return Obs(me, view.target, foes, allocated, mates, team, view.t, view.dt)
+
+
+def observe(view: TeamView, i) -> Obs:
+    """The observation of agent i of a team."""
+    return _observe(view, i, {f: getattr(view, f)[i] for f in _ROW_FIELDS})
 
 
 # ---------------------------------------------------------------- params
@@ -224,8 +245,12 @@ def _clip(x, lo, hi):
 # ---------------------------------------------------------------- vectors
 
 
-def _vec(x, y):
-    return jnp.stack([jnp.asarray(x, jnp.float32), jnp.asarray(y, jnp.float32)])
+def _vec(x, y, target):
+    """The vec2 (x, y), shaped (2, *b) like `target`'s batch (see Conventions)."""
+    x, y = jnp.asarray(x, jnp.float32), jnp.asarray(y, jnp.float32)
+    if jnp.ndim(target) > 1:  # batched: scalars become (1,) so they align with the batch axis
+        x, y = jnp.atleast_1d(x), jnp.atleast_1d(y)
+    return jnp.stack(jnp.broadcast_arrays(x, y))
 
 
 def _norm(v):
@@ -255,8 +280,8 @@ def _angle_of(v):
     return _atan2(v[1], v[0])
 
 
-def _from_angle(a):
-    return jnp.stack([jnp.cos(a), jnp.sin(a)])
+def _from_angle(a, target):
+    return _vec(jnp.cos(a), jnp.sin(a), target)
 
 
 def _rotate(v, a):
@@ -285,16 +310,22 @@ def _lerp(a, b, t):
 def _null_agent(target):
     """The result of a reduction over an empty set: a dead agent at the target, at rest."""
     z = jnp.float32(0.0)
-    return Agent(target, jnp.zeros(2, jnp.float32), z, z, jnp.bool_(False), jnp.int32(-1), z)
+    return Agent(target, jnp.zeros_like(target), z, z, jnp.bool_(False), jnp.int32(-1), z)
 
 
 def _take_hot(x, hot):
     """The row of x where the one-hot mask `hot` is true (zeros if none): a masked
     sum, which XLA fuses, rather than a gather, which it does not."""
-    m = hot.reshape(hot.shape + (1,) * (x.ndim - 1))
+    m = _members(hot, x)
     if x.dtype == jnp.bool_:
         return jnp.any(m & x, axis=0)
     return jnp.sum(jnp.where(m, x, jnp.zeros_like(x)), axis=0)
+
+
+def _members(mask, x):
+    """A (K, *b) member mask shaped to broadcast against x (K, *c, *b): axes for
+    x's component dims c are inserted after the member axis."""
+    return mask[(slice(None),) + (None,) * (x.ndim - mask.ndim)]
 
 
 def _pick_hot(s: AgentSet, hot, valid, target) -> Agent:
@@ -303,28 +334,32 @@ def _pick_hot(s: AgentSet, hot, valid, target) -> Agent:
 
 
 def _pick(s: AgentSet, idx, valid, target) -> Agent:
-    return _pick_hot(s, jnp.arange(s.alive.shape[0]) == idx, valid, target)
+    return _pick_hot(s, _member_ids(s.alive) == idx, valid, target)
 
 
 def _select(c, a, b):
-    """Branch-free `if c then a else b` for any value (scalars, vectors, agents, sets).
+    """Branch-free `if c then a else b` for scalars, vectors and agents.
 
-    Agents reach here as different records (self, `it`, a reduction's result):
-    both sides are recast to one record first; sets of different sizes (say
-    team and reds) are padded with non-member rows to the larger size."""
-    if hasattr(a, "alive") and (type(a) is not type(b) or jnp.shape(a.alive) != jnp.shape(b.alive)):
-        rec = AgentSet if jnp.ndim(a.alive) == 1 else Agent
-        a, b = (rec(*(getattr(x, f) for f in rec._fields)) for x in (a, b))
-        if rec is AgentSet:
-            k = max(a.alive.shape[0], b.alive.shape[0])
-            a, b = (AgentSet(*[jnp.concatenate([x, jnp.zeros((k - x.shape[0],) + x.shape[1:], x.dtype)]) for x in s]) for s in (a, b))
+    Agents reach here as different records (self, `it` -- an element of a set,
+    a reduction's result): both sides are recast to an Agent first."""
+    if hasattr(a, "alive"):
+        a, b = (Agent(*(getattr(x, f) for f in Agent._fields)) for x in (a, b))
     return jax.tree_util.tree_map(lambda x, y: jnp.where(c, x, y), a, b)
+
+
+def _select_set(c, a: AgentSet, b: AgentSet) -> AgentSet:
+    """`if c then a else b` for sets; sets of different sizes (say team and
+    reds) are padded with non-member rows to the larger size."""
+    k = max(a.alive.shape[0], b.alive.shape[0])
+    a, b = (AgentSet(*[jnp.concatenate([x, jnp.zeros((k - x.shape[0],) + x.shape[1:], x.dtype)]) for x in s])
+            for s in (a, b))
+    return AgentSet(*(jnp.where(c, x, y) for x, y in zip(a, b)))  # c (*b) aligns with the trailing batch axes
 
 
 def _argmin(s: AgentSet, key, target) -> Agent:
     k = jnp.where(s.alive, key, _BIG)
-    ids = jnp.arange(k.shape[0], dtype=jnp.int32)
-    idx = jnp.min(jnp.where(s.alive & (k == jnp.min(k)), ids, k.shape[0]))  # the first member at the minimum
+    ids = _member_ids(s.alive)
+    idx = jnp.min(jnp.where(s.alive & (k == jnp.min(k, axis=0)), ids, k.shape[0]), axis=0)  # the first member at the minimum
     return _pick_hot(s, ids == idx, idx < k.shape[0], target)
 
 
@@ -334,24 +369,43 @@ def _argmax(s: AgentSet, key, target) -> Agent:
 
 def _nearest(s: AgentSet, p, target) -> Agent:
     d = s.pos - p
-    return _argmin(s, d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1], target)
+    return _argmin(s, d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1], target)  # (K, *b): p (2, *b) broadcasts
 
 
 def _rank(s: AgentSet, k, key, target) -> Agent:
     """The k-th member by ascending key (0-based); k is clipped to the members."""
     # Sort-free (XLA's CPU sort is slow for tiny rows): a member's rank is the
     # number of members before it in (key, index) order.
+    # A loop over the members j (not a (K, K) broadcast): XLA's CPU fusion would
+    # otherwise recompute the key expression for every pair; the loop's operands
+    # are computed once.
     keyed = jnp.where(s.alive, key, _BIG)
-    ids = jnp.arange(keyed.shape[0], dtype=jnp.int32)
-    before = (keyed[None, :] < keyed[:, None]) | ((keyed[None, :] == keyed[:, None]) & (ids[None, :] < ids[:, None]))
-    rank = jnp.sum((before & s.alive[None, :]).astype(jnp.int32), axis=1)
-    n = jnp.sum(s.alive.astype(jnp.int32))
+    ids = _member_ids(s.alive)
+
+    def count_before(j, rank):
+        kj = keyed[j]
+        before = (kj < keyed) | ((kj == keyed) & (j < ids))
+        return rank + (before & s.alive[j]).astype(jnp.int32)
+
+    rank = jax.lax.fori_loop(0, keyed.shape[0], count_before, jnp.zeros(keyed.shape, jnp.int32))
+    n = jnp.sum(s.alive.astype(jnp.int32), axis=0)
     kk = jnp.clip(k, 0, jnp.maximum(n - 1, 0))
     return _pick_hot(s, s.alive & (rank == kk), n > 0, target)
 
 
 def _count(s: AgentSet):
-    return jnp.sum(s.alive.astype(jnp.int32))
+    return jnp.sum(s.alive.astype(jnp.int32), axis=0)
+
+
+def _each_value(x, alive):
+    """A per-member scalar, shaped like the member's `alive` (its batch axes):
+    a value that does not depend on `it` (a constant, say) has none of them."""
+    return jnp.broadcast_to(x, jnp.shape(alive))
+
+
+def _each_vec(v, alive):
+    """A per-member vec2, shaped (2, *batch) (see _each_value)."""
+    return jnp.broadcast_to(v, (2,) + jnp.shape(alive))
 
 
 def _filter(s: AgentSet, keep) -> AgentSet:
@@ -359,31 +413,30 @@ def _filter(s: AgentSet, keep) -> AgentSet:
 
 
 def _any(s: AgentSet, pred):
-    return jnp.any(s.alive & pred)
+    return jnp.any(s.alive & pred, axis=0)
 
 
 def _all(s: AgentSet, pred):
-    return jnp.all(jnp.logical_not(s.alive) | pred)
+    return jnp.all(jnp.logical_not(s.alive) | pred, axis=0)
 
 
 def _sum(s: AgentSet, vals):
-    m = s.alive.reshape(s.alive.shape + (1,) * (vals.ndim - 1))
-    return _fin(jnp.sum(jnp.where(m, vals, 0.0), axis=0))
+    return _fin(jnp.sum(jnp.where(_members(s.alive, vals), vals, 0.0), axis=0))
 
 
 def _mean(s: AgentSet, vals):
-    n = jnp.sum(s.alive.astype(jnp.float32))
+    n = jnp.sum(s.alive.astype(jnp.float32), axis=0)
     total = _sum(s, vals)
     return jnp.where(n > 0, total / jnp.maximum(n, 1.0), 0.0)
 
 
 def _min_of(s: AgentSet, vals):
     """The smallest value over the members; 0 for an empty set."""
-    return jnp.where(jnp.any(s.alive), jnp.min(jnp.where(s.alive, vals, _BIG)), 0.0)
+    return jnp.where(jnp.any(s.alive, axis=0), jnp.min(jnp.where(s.alive, vals, _BIG), axis=0), 0.0)
 
 
 def _max_of(s: AgentSet, vals):
-    return jnp.where(jnp.any(s.alive), jnp.max(jnp.where(s.alive, vals, -_BIG)), 0.0)
+    return jnp.where(jnp.any(s.alive, axis=0), jnp.max(jnp.where(s.alive, vals, -_BIG), axis=0), 0.0)
 
 
 def _intercept(p, r):
@@ -420,8 +473,10 @@ def _intercept(p, r):
 
 
 def _uniform(key, site, lo, hi):
-    """A uniform draw on [lo, hi) from the agent's key, one stream per call site."""
-    u = jax.random.uniform(jax.random.fold_in(key, site), (), jnp.float32)
+    """A uniform draw on [lo, hi) from the agent's key, one stream per call site
+    (a batch of keys (*b,) gives a batch of draws)."""
+    draw = lambda k: jax.random.uniform(jax.random.fold_in(k, site), (), jnp.float32)  # noqa: E731
+    u = draw(key) if jnp.ndim(key) == 0 else jax.vmap(draw)(key)
     return lo + (hi - lo) * u
 
 
@@ -441,31 +496,126 @@ def _move(vel):
     return _out(MOVE, vel)
 
 
-def _steer(turn, accel):
-    return _out(STEER, jnp.clip(_vec(turn, accel), -1.0, 1.0))
+def _steer(turn, accel, target):
+    return _out(STEER, jnp.clip(_vec(turn, accel, target), -1.0, 1.0))
 
 
 # ---------------------------------------------------------------- dispatch
 
 
-def _dispatch(programs, key, ekey, view: TeamView, hid, ig, fg, uses_key=True, uses_ekey=True) -> Intent:
-    """Branch-free table dispatch: every program runs for every agent, and the
-    one named by hid is selected. Each agent gets its own key streams (derived
-    only when some program draws from them: hashing a key costs as much as a
-    small heuristic)."""
-    n = view.pos.shape[0]
+def _dispatch(programs, key, ekey, view: TeamView, hid, ig, fg, uses_key=True, uses_ekey=True,
+              grouped=None) -> Intent:
+    """Table dispatch: each agent's intent from the program its hid names.
 
-    def one(i, h, igi, fgi):
-        obs = observe(view, i)
-        k = jax.random.fold_in(key, i) if uses_key else key
-        ek = jax.random.fold_in(ekey, i) if uses_ekey else ekey
+    One episode: view fields (N, ...), hid (N,), ig (N, n_int), fg (N, n_float),
+    key and ekey single keys. A batch of S episodes, batch-last (see
+    Conventions): view fields (N, ..., S), hid (N, S), ig (N, n_int, S), key and
+    ekey (S,) key arrays; the intent is then kind (N, S), vec (N, 2, S).
+
+    Two strategies, the same results: `_dispatch_all` computes every program
+    for every agent and selects (one episode, or a table of one program);
+    `_dispatch_grouped` runs each program only on the agents that use it (a
+    batch with several programs; `grouped` forces one or the other). Each agent
+    gets its own key streams, derived only when some program draws from them
+    (hashing a key costs as much as a small heuristic). An agent whose hid names
+    no program gets kind 0 and vec (0, 0)."""
+    batch = view.alive.shape[1:]  # () or (S,)
+    if batch and jnp.ndim(view.target) == 1:
+        view = view._replace(target=view.target[:, None])
+    if grouped is None:
+        grouped = bool(batch) and len(programs) > 1
+    if grouped:
+        if not batch:
+            raise ValueError("grouped dispatch needs a batch-last view")
+        return _dispatch_grouped(programs, key, ekey, view, hid, ig, fg, uses_key, uses_ekey)
+    return _dispatch_all(programs, key, ekey, view, hid, ig, fg, uses_key, uses_ekey)
+
+
+def _fold(key, i):
+    """fold_in(key, i) for a single key, or for a batch of keys (and of i)."""
+    if jnp.ndim(key) == 0:
+        return jax.random.fold_in(key, i)
+    return jax.vmap(jax.random.fold_in, in_axes=(0, None if jnp.ndim(i) == 0 else 0))(key, i)
+
+
+def _dispatch_all(programs, key, ekey, view, hid, ig, fg, uses_key, uses_ekey) -> Intent:
+    """Every program computed for every agent, the one named by hid selected
+    with a one-hot mask (fused, no gather)."""
+    n = view.pos.shape[0]
+    batch = view.alive.shape[1:]
+    rows = {f: getattr(view, f) for f in _ROW_FIELDS}
+
+    def one(i, row, h, igi, fgi):
+        obs = _observe(view, i, row)
+        k = _fold(key, i) if uses_key else key
+        ek = _fold(ekey, i) if uses_ekey else ekey
         outs = [p(obs, igi, fgi, k, ek) for p in programs]
-        if len(outs) == 1:
-            return outs[0]
-        hot = jnp.arange(len(outs)) == h  # one-hot select: fused, no gather
-        kind = jnp.sum(jnp.where(hot, jnp.stack([o[0] for o in outs]), 0))
-        vec = jnp.sum(jnp.where(hot[:, None], jnp.stack([o[1] for o in outs]), 0.0), axis=0)
+        kinds = [jnp.broadcast_to(o[0], batch) for o in outs]
+        vecs = [jnp.broadcast_to(o[1], (2,) + batch) for o in outs]
+        hot = jnp.arange(len(outs)).reshape((-1,) + (1,) * len(batch)) == h
+        kind = jnp.sum(jnp.where(hot, jnp.stack(kinds), 0), axis=0)
+        vec = jnp.sum(jnp.where(hot[:, None], jnp.stack(vecs), 0.0), axis=0)
         return kind, vec
 
-    kind, vec = jax.vmap(one)(jnp.arange(n, dtype=jnp.int32), hid, ig, fg)
+    kind, vec = jax.vmap(one)(jnp.arange(n, dtype=jnp.int32), rows, hid, ig, fg)
     return Intent(kind, vec)
+
+
+def _chunk_size(rows, n_programs):
+    """Agents per program call in grouped dispatch: about rows / (2 * programs),
+    a power of two in [32, 1024] (the last call of each program is partly
+    padding, so smaller wastes less; larger calls fewer loop iterations)."""
+    target = max(rows // (2 * n_programs), 1)
+    return max(32, min(1024, 1 << (target.bit_length() - 1)))
+
+
+def _dispatch_grouped(programs, key, ekey, view, hid, ig, fg, uses_key, uses_ekey) -> Intent:
+    """Each program run only on the agents whose hid names it.
+
+    The N x S agents of the batch are ordered by hid (a stable sort); program k
+    takes its run of that order in calls of `chunk` agents (a while loop: as
+    many calls as its agents need, none if it has none). A call gathers its
+    agents' own rows and their episodes' columns of the view, so inside it the
+    batch axis is the chunk, and scatters the intents back."""
+    n, n_slots = view.alive.shape
+    rows = n * n_slots
+    p = len(programs)
+    chunk = _chunk_size(rows, p)
+    h = hid.reshape(rows)
+    order = jnp.argsort(h, stable=True)
+    ks = jnp.arange(p, dtype=h.dtype)
+    starts = jnp.sum(h[None, :] < ks[:, None], axis=1, dtype=jnp.int32)
+    counts = jnp.sum(h[None, :] == ks[:, None], axis=1, dtype=jnp.int32)
+    lane = jnp.arange(chunk, dtype=jnp.int32)
+
+    def columns(x, name, s):
+        """Field x of the view at the episodes s (chunk,): batch axis -> chunk axis."""
+        if jnp.ndim(x) == 0 or (name == "target" and x.shape[-1] == 1):
+            return x
+        return x[..., s]
+
+    def cell(x, i, s):
+        """x (N, ..., S) at agents i and episodes s: (..., chunk)."""
+        return jnp.moveaxis(x[(i,) + (slice(None),) * (x.ndim - 2) + (s,)], 0, -1)
+
+    kind = jnp.zeros((rows,), jnp.int32)
+    vec = jnp.zeros((2, rows), jnp.float32)
+    for k, prog in enumerate(programs):
+        def call(carry, k=k, prog=prog):
+            j, kind, vec = carry
+            at = starts[k] + j * chunk + lane
+            valid = at < starts[k] + counts[k]
+            r = order[jnp.minimum(at, rows - 1)]
+            i, s = r // n_slots, r % n_slots
+            sub = TeamView(*(columns(x, f, s) for f, x in zip(TeamView._fields, view)))
+            obs = _observe(sub, i, {f: cell(getattr(view, f), i, s) for f in _ROW_FIELDS})
+            kk = _fold(key[s], i) if uses_key else key[s]
+            ek = _fold(ekey[s], i) if uses_ekey else ekey[s]
+            kd, v = prog(obs, cell(ig, i, s), cell(fg, i, s), kk, ek)
+            dest = jnp.where(valid, r, rows)  # padding lanes write nowhere
+            kind = kind.at[dest].set(jnp.broadcast_to(kd, (chunk,)), mode="drop")
+            vec = vec.at[:, dest].set(jnp.broadcast_to(v, (2, chunk)), mode="drop")
+            return j + 1, kind, vec
+
+        _, kind, vec = jax.lax.while_loop(lambda c, k=k: c[0] * chunk < counts[k], call, (jnp.int32(0), kind, vec))
+    return Intent(kind.reshape(n, n_slots), jnp.moveaxis(vec.reshape(2, n, n_slots), 0, 1))

@@ -49,6 +49,7 @@ class HeuristicTable:
         self.paths = tuple(cp.path for cp in self.programs)
         self._module = _load_module(self.source, self.hash)
         self.act = self._module.act
+        self.batch_last = self._module.BATCH_LAST  # act takes batch-last views too
         self.functions = self._module.PROGRAMS
 
     def __len__(self) -> int:

@@ -31,6 +31,35 @@ from hdsl.compiler.prelude import MOVE, SEEK, STEER, Intent
 
 _HUGE = 1e30  # differences are clipped to this box before use, so none is infinite
 
+# sin and cos of a heading by quadrant reduction and polynomials on [-pi/4, pi/4]
+# (minimax coefficients as in Cephes' sinf/cosf; error ~1 ulp): XLA's CPU sin and
+# cos are per-element library calls, ~10 ns each, and every agent needs one pair
+# per step. Valid for |x| < 12,000 (the products k * _PIO2_* stay exact); the
+# dynamics only ever pass wrapped headings, |x| <= pi + one step's turn.
+_PIO2_HI, _PIO2_MID, _PIO2_LO = 1.5703125, 4.837512969970703125e-4, 7.54978995489188216e-8
+_S1, _S2, _S3 = -1.6666654611e-1, 8.3321608736e-3, -1.9515295891e-4
+_C1, _C2, _C3 = 4.166664568298827e-2, -1.388731625493765e-3, 2.443315711809948e-5
+
+
+def sincos(x):
+    """(sin x, cos x), float32, for |x| < 12,000 (see above)."""
+    x = jnp.asarray(x, jnp.float32)
+    k = jnp.round(x * jnp.float32(2 / jnp.pi))
+    r = ((x - k * _PIO2_HI) - k * _PIO2_MID) - k * _PIO2_LO
+    z = r * r
+    s = r + r * z * (_S1 + z * (_S2 + z * _S3))
+    c = 1.0 - 0.5 * z + z * z * (_C1 + z * (_C2 + z * _C3))
+    q = jnp.bitwise_and(k.astype(jnp.int32), 3)
+    sin = jnp.where(q == 0, s, jnp.where(q == 1, c, jnp.where(q == 2, -s, -c)))
+    cos = jnp.where(q == 0, c, jnp.where(q == 1, -s, jnp.where(q == 2, -c, s)))
+    return sin, cos
+
+
+def _xy(v):
+    """The (x, y) components of a vec2 array: (2,), (N, 2) or batch-last (N, 2, S)."""
+    axis = 0 if v.ndim == 1 else 1
+    return jnp.take(v, 0, axis=axis), jnp.take(v, 1, axis=axis)
+
 
 def _unit_turn(hx, hy, dx, dy, turn_limit):
     """The turn in [-1, 1] that aligns heading (hx, hy) with direction (dx, dy).
@@ -60,18 +89,20 @@ def _accel(desired_speed, speed, dt):
     return jnp.where(ok, jnp.clip(gap / jnp.where(ok, dt, 1.0), -1.0, 1.0), jnp.sign(gap))
 
 
-def to_action(intent: Intent, pos, heading, speed, min_speed, max_speed, turn_rate, dt):
+def to_action(intent: Intent, pos, heading, speed, min_speed, max_speed, turn_rate, dt, direction=None):
     """The action (turn, accel), each in [-1, 1], that carries out `intent`.
 
     Shapes broadcast: intent.kind (N,) int32, intent.vec (N, 2), pos (N, 2),
     heading (N,), speed (N,); min_speed, max_speed, turn_rate, dt are scalars
-    (or (N,)). Returns (turn (N,), accel (N,)), float32.
+    (or (N,)). Returns (turn (N,), accel (N,)), float32. A batch-last pool
+    passes (N, S), (N, 2, S) and gets (N, S) back.
 
     SEEK  vec = a point: turn toward it, accelerate toward max_speed.
     MOVE  vec = a velocity: turn toward its direction, accelerate toward its
           magnitude (clipped into [min_speed, max_speed]).
     STEER vec = (turn, accel): passed through, clipped to [-1, 1].
-    An unknown kind is treated as STEER."""
+    An unknown kind is treated as STEER. `direction`, if given, is the heading's
+    unit vector (cos, sin) in pos's layout, saving two transcendentals."""
     kind = jnp.asarray(intent.kind, jnp.int32)
     vec = jnp.clip(jnp.asarray(intent.vec, jnp.float32), -_HUGE, _HUGE)
     pos = jnp.asarray(pos, jnp.float32)
@@ -84,11 +115,12 @@ def to_action(intent: Intent, pos, heading, speed, min_speed, max_speed, turn_ra
 
     seek = kind == SEEK
     move = kind == MOVE
-    vx, vy = vec[..., 0], vec[..., 1]
+    vx, vy = _xy(vec)
+    px, py = _xy(pos)
     # Desired direction: toward the point (SEEK) or along the velocity (MOVE).
-    dx = jnp.where(seek, vx - pos[..., 0], vx)  # may overflow to +-inf: _unit_turn clips it
-    dy = jnp.where(seek, vy - pos[..., 1], vy)
-    hx, hy = jnp.cos(heading), jnp.sin(heading)
+    dx = jnp.where(seek, vx - px, vx)  # may overflow to +-inf: _unit_turn clips it
+    dy = jnp.where(seek, vy - py, vy)
+    hx, hy = (jnp.cos(heading), jnp.sin(heading)) if direction is None else _xy(direction)
     turn = _unit_turn(hx, hy, dx, dy, turn_limit)
 
     # |vec| without overflow: scale by the larger component first.
@@ -106,6 +138,13 @@ def to_action(intent: Intent, pos, heading, speed, min_speed, max_speed, turn_ra
 
 def apply_action(turn, accel, pos, heading, speed, min_speed, max_speed, turn_rate, dt):
     """The paper's motion dynamics for one step; returns (pos, heading, speed).
+    (`advance` also returns the new heading's unit vector.)"""
+    return advance(turn, accel, pos, heading, speed, min_speed, max_speed, turn_rate, dt)[:3]
+
+
+def advance(turn, accel, pos, heading, speed, min_speed, max_speed, turn_rate, dt):
+    """The paper's motion dynamics for one step; returns (pos, heading, speed,
+    direction), direction = (cos, sin) of the new heading in pos's layout.
 
         theta' = theta + omega_max * turn * dt
         v'     = clip(v + accel * dt, v_min, v_max)
@@ -119,8 +158,10 @@ def apply_action(turn, accel, pos, heading, speed, min_speed, max_speed, turn_ra
     theta = heading + turn_rate * turn * dt
     theta = jnp.mod(theta + jnp.pi, 2 * jnp.pi) - jnp.pi
     v = jnp.maximum(jnp.minimum(speed + accel * dt, max_speed), min_speed)
-    step = jnp.stack([jnp.cos(theta), jnp.sin(theta)], axis=-1) * (v * dt)[..., None]
-    return pos + step, theta, v
+    axis = min(1, theta.ndim)  # where pos keeps its components: (2,), (N, 2), (N, 2, S)
+    sin, cos = sincos(theta)
+    direction = jnp.stack([cos, sin], axis=axis)
+    return pos + direction * jnp.expand_dims(v * dt, axis), theta, v, direction
 
 
-__all__ = ["SEEK", "MOVE", "STEER", "to_action", "apply_action"]
+__all__ = ["SEEK", "MOVE", "STEER", "to_action", "apply_action", "advance", "sincos"]

@@ -58,7 +58,7 @@ from hdsl.runtime.chromosome import (
     validate,
 )
 from hdsl.runtime.config import SimConfig
-from hdsl.runtime.controller import apply_action, to_action
+from hdsl.runtime.controller import advance, sincos, to_action
 
 _TWO_PI = 2.0 * math.pi
 
@@ -82,6 +82,18 @@ class HeuristicTableLike(Protocol):
     hash: str
 
     def act(self, key, ekey, view: TeamView, hid, igenes, fgenes) -> Intent: ...
+
+
+def _act(table: HeuristicTableLike, key, ekey, view: TeamView, hid, igenes, fgenes) -> Intent:
+    """table.act on one episode's view, or on a batch-last pool's view.
+
+    A compiled table (`batch_last = True`) takes the pool's view as it is; any
+    other table is written for one episode, so it is vmapped over the slot axis."""
+    if jnp.ndim(view.alive) == 1 or getattr(table, "batch_last", False):
+        return table.act(key, ekey, view, hid, igenes, fgenes)
+    view = view._replace(target=view.target[:, 0])
+    axes = TeamView(*(None if f == "target" or jnp.ndim(x) == 0 else -1 for f, x in zip(TeamView._fields, view)))
+    return jax.vmap(table.act, in_axes=(0, 0, axes, -1, -1, -1), out_axes=-1)(key, ekey, view, hid, igenes, fgenes)
 
 
 def _static_key(table):
@@ -140,6 +152,8 @@ class Team:
     squad: jax.Array  # (K,) int32: blue sub-team / the group a red is allocated to
     slot: jax.Array  # (K,) int32: index within the squad
     squad_size: jax.Array  # (K,) int32: size of the squad
+    # derived, carried so that a step computes it once: (cos, sin) of heading
+    dir: jax.Array | None = None  # (K, 2) float32; None: derived from heading by reset / the step
 
 
 @_pytree
@@ -212,7 +226,10 @@ def split_episode_key(key: jax.Array) -> EpisodeKeys:
 
 
 def _step_keys(keys: EpisodeKeys, t):
-    """(blue key, red key) of step t, from one batched fold_in."""
+    """(blue key, red key) of step t, from one batched fold_in (batch-last states:
+    keys (S,), t (S,) give (S,) keys)."""
+    if jnp.ndim(t):
+        return jax.vmap(_step_keys)(keys, t)
     t = jnp.asarray(t, jnp.uint32)
     k = jax.vmap(jax.random.fold_in, in_axes=(None, 0))(keys.steps, jnp.stack([2 * t, 2 * t + 1]))
     return k[0], k[1]
@@ -280,7 +297,7 @@ def reset(key: jax.Array, chromosome: Chromosome, tables: Tables, config: SimCon
     red_present = jnp.arange(n_reds) < jnp.sum(jnp.maximum(chromosome.group_sizes, 0))
     group, slot, size = assign_red_groups(jnp.where(red_present, bearing, 4 * math.pi), chromosome.group_sizes)
     red = Team(red_pos, red_heading, red_speed, red_present,
-               red_pos, red_heading, group, slot, size)
+               red_pos, red_heading, group, slot, size, _direction(red_heading))
 
     houses = jnp.asarray(config.warehouses, jnp.float32)  # (W, 2)
     blue_pos = houses[jnp.mod(chromosome.warehouse, houses.shape[0])]
@@ -288,7 +305,7 @@ def reset(key: jax.Array, chromosome: Chromosome, tables: Tables, config: SimCon
     blue_speed = jnp.full((n_blues,), config.blue_min_speed, jnp.float32)
     b_slot, b_size = squad_slots(chromosome.squad)
     blue = Team(blue_pos, blue_heading, blue_speed, chromosome.squad >= 0,
-                blue_pos, blue_heading, chromosome.squad, b_slot, b_size)
+                blue_pos, blue_heading, chromosome.squad, b_slot, b_size, _direction(blue_heading))
 
     return State(blue=blue, red=red, attackers=attackers, target_alive=jnp.bool_(True),
                  t=jnp.int32(0), done=jnp.bool_(False), cause=jnp.int32(Cause.RUNNING),
@@ -306,13 +323,30 @@ def _limits(config: SimConfig, side: str):
     return f(config.red_min_speed), f(config.red_max_speed), f(config.red_turn_rate)
 
 
+def _direction(heading):
+    """(cos, sin) of a heading (K,) or (K, S), components on axis 1."""
+    sin, cos = sincos(heading)
+    return jnp.stack([cos, sin], axis=1)
+
+
+def _with_direction(team: Team) -> Team:
+    """The team with its heading's unit vector filled in (a Team built by hand may lack it)."""
+    return team if team.dir is not None else replace(team, dir=_direction(team.heading))
+
+
 def _velocity(team: Team):
-    return team.speed[:, None] * jnp.stack([jnp.cos(team.heading), jnp.sin(team.heading)], axis=-1)
+    return team.speed[:, None] * team.dir
+
+
+def _target(config: SimConfig, like):
+    """The target position (2,), or (2, 1) for a batch-last state (`like` = its t)."""
+    return jnp.asarray(config.target, jnp.float32).reshape((2,) + (1,) * jnp.ndim(like))
 
 
 def team_view(state: State, side: str, config: SimConfig) -> TeamView:
     """What `side` ("blue" or "red") sees: its own team, the other as foes."""
     own, foe = (state.blue, state.red) if side == "blue" else (state.red, state.blue)
+    own, foe = _with_direction(own), _with_direction(foe)
     lo, hi, turn = _limits(config, side)
     _, foe_hi, _ = _limits(config, "red" if side == "blue" else "blue")
     dt = jnp.float32(config.dt)
@@ -323,7 +357,7 @@ def team_view(state: State, side: str, config: SimConfig) -> TeamView:
         min_speed=lo, max_speed=hi, turn_rate=turn,
         foe_pos=foe.pos, foe_vel=_velocity(foe), foe_heading=foe.heading, foe_speed=foe.speed,
         foe_alive=foe.alive, foe_group=foe.squad, foe_max_speed=foe_hi,
-        target=jnp.asarray(config.target, jnp.float32),
+        target=_target(config, state.t),
         t=state.t.astype(jnp.float32) * dt,  # seconds
         dt=dt,
     )
@@ -333,17 +367,17 @@ def _fly(team: Team, intent: Intent, config: SimConfig, side: str) -> Team:
     """Controller + dynamics for the living members of a team; the dead stay put."""
     lo, hi, turn_rate = _limits(config, side)
     dt = jnp.float32(config.dt)
-    turn, accel = to_action(intent, team.pos, team.heading, team.speed, lo, hi, turn_rate, dt)
-    pos, heading, speed = apply_action(turn, accel, team.pos, team.heading, team.speed, lo, hi, turn_rate, dt)
+    turn, accel = to_action(intent, team.pos, team.heading, team.speed, lo, hi, turn_rate, dt, team.dir)
+    pos, heading, speed, direction = advance(turn, accel, team.pos, team.heading, team.speed, lo, hi, turn_rate, dt)
     a = team.alive
     return replace(team, pos=jnp.where(a[:, None], pos, team.pos), heading=jnp.where(a, heading, team.heading),
-                   speed=jnp.where(a, speed, team.speed))
+                   speed=jnp.where(a, speed, team.speed), dir=jnp.where(a[:, None], direction, team.dir))
 
 
 def _intercepts(blue_pos, blue_alive, red_pos, red_alive, reach):
     """(blue_hit (N,), red_hit (R,)): living agents within reach of a living foe."""
-    d = blue_pos[:, None, :] - red_pos[None, :, :]  # (N, R, 2)
-    near = (d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1]) <= reach * reach
+    d = blue_pos[:, None] - red_pos[None]  # (N, R, 2) (batch-last: (N, R, 2, S))
+    near = (d[:, :, 0] * d[:, :, 0] + d[:, :, 1] * d[:, :, 1]) <= reach * reach
     hit = near & blue_alive[:, None] & red_alive[None, :]
     return jnp.any(hit, axis=1), jnp.any(hit, axis=0)
 
@@ -357,7 +391,7 @@ def resolve_collisions(state: State, config: SimConfig) -> State:
     """Remove the agents that collide at their current positions (see the module
     doc), update the target and the kill count. Time and termination unchanged."""
     f = jnp.float32
-    target = jnp.asarray(config.target, f)
+    target = _target(config, state.t)
     pair = f(config.blue_radius + config.red_radius)
     strike = f(config.red_radius + config.target_radius)
     blue, red = state.blue, state.red
@@ -381,8 +415,8 @@ def resolve_collisions(state: State, config: SimConfig) -> State:
         state,
         blue=replace(blue, alive=blue.alive & ~blue_hit),
         red=replace(red, alive=red_alive),
-        target_alive=state.target_alive & ~jnp.any(at_target),
-        reds_destroyed=state.reds_destroyed + jnp.sum(red_hit, dtype=jnp.int32),
+        target_alive=state.target_alive & ~jnp.any(at_target, axis=0),
+        reds_destroyed=state.reds_destroyed + jnp.sum(red_hit, axis=0, dtype=jnp.int32),
     )
 
 
@@ -391,8 +425,8 @@ def end_cause(state: State, config: SimConfig):
     c = jnp.int32
     return jnp.where(
         ~state.target_alive, c(Cause.TARGET_HIT),
-        jnp.where(~jnp.any(state.red.alive), c(Cause.REDS_DESTROYED),
-                  jnp.where(~jnp.any(state.blue.alive), c(Cause.BLUES_DESTROYED),
+        jnp.where(~jnp.any(state.red.alive, axis=0), c(Cause.REDS_DESTROYED),
+                  jnp.where(~jnp.any(state.blue.alive, axis=0), c(Cause.BLUES_DESTROYED),
                             jnp.where(state.t >= config.t_max, c(Cause.TIMEOUT), c(Cause.RUNNING)))))
 
 
@@ -406,14 +440,20 @@ def step(key: jax.Array, state: State, chromosome: Chromosome, tables: Tables, c
 
 
 def _step(keys: EpisodeKeys, state: State, chromosome: Chromosome, tables: Tables, config: SimConfig) -> State:
+    state = replace(state, blue=_with_direction(state.blue), red=_with_direction(state.red))
     k_blue, k_red = _step_keys(keys, state.t)
-    blue_intent = tables.blue.act(k_blue, keys.blue, team_view(state, "blue", config),
+    blue_intent = _act(tables.blue, k_blue, keys.blue, team_view(state, "blue", config),
                                   chromosome.hid, chromosome.igenes, chromosome.fgenes)
-    red_intent = tables.red.act(k_red, keys.red, team_view(state, "red", config),
+    red_intent = _act(tables.red, k_red, keys.red, team_view(state, "red", config),
                                 state.attackers.hid, state.attackers.igenes, state.attackers.fgenes)
     moved = replace(state, blue=_fly(state.blue, blue_intent, config, "blue"),
                     red=_fly(state.red, red_intent, config, "red"))
-    hit = resolve_collisions(moved, config)
+    # Collisions run in a conditional (skipped once every episode of a batch has
+    # ended). Its operands are materialised, which is the point: without it XLA
+    # fuses the whole controller and dynamics into the pairwise collision test
+    # and recomputes each agent's move once per foe, ~2x the cost of the rest
+    # of a step. (XLA's CPU pipeline drops optimization barriers before fusion.)
+    hit = lax.cond(jnp.all(moved.done), lambda s: s, lambda s: resolve_collisions(s, config), moved)
     hit = replace(hit, t=hit.t + 1)
     cause = end_cause(hit, config)
     new = replace(hit, done=cause != Cause.RUNNING, cause=cause)
@@ -428,10 +468,10 @@ def _select(pred, on_true, on_false):
 
 def outcome(state: State) -> Outcome:
     """The outcome of an (ended) episode; of a running one: win False, cause RUNNING."""
-    win = state.done & state.target_alive & ~jnp.any(state.red.alive)
+    win = state.done & state.target_alive & ~jnp.any(state.red.alive, axis=0)
     return Outcome(
         win=win, steps=state.t, cause=state.cause, reds_destroyed=state.reds_destroyed,
-        blues_lost=jnp.sum(~state.blue.alive, dtype=jnp.int32),
+        blues_lost=jnp.sum(~state.blue.alive, axis=0, dtype=jnp.int32),
     )
 
 
@@ -517,7 +557,13 @@ def _pool(item_keys, item_pop, population, attackers, *, tables, config, slots, 
     Slots step in lockstep, `block` steps at a time (a lax.scan; a done slot is
     frozen). After each block, each slot whose episode ended writes its outcome
     and takes the next item. The loop ends when every slot is idle, that is,
-    when the real items are done: padding costs nothing."""
+    when the real items are done: padding costs nothing.
+
+    The pool is batch-last: every leaf of the slots' states, chromosomes and
+    keys has the slot axis LAST (pos (K, 2, S), alive (K, S), t (S,)), and `_step`
+    runs on the whole pool at once, unvmapped. XLA's CPU code then vectorises
+    over the slots (contiguous) instead of over tiny agent and component axes,
+    which is several times faster than vmapping one episode's step."""
     n_items = item_pop.shape[0]
     idle = jnp.sum(item_pop >= 0, dtype=jnp.int32)  # the position after the last real item
 
@@ -531,42 +577,48 @@ def _pool(item_keys, item_pop, population, attackers, *, tables, config, slots, 
         state = replace(state, done=state.done | ~valid)  # an idle slot holds a finished episode
         return split_episode_key(key), chrom, state
 
-    step_all = jax.vmap(partial(_step, tables=tables, config=config))
+    def load_all(positions):
+        """The items at `positions` (S,), loaded, as batch-last pytrees."""
+        return _slots_last(jax.vmap(load)(positions))
 
     def run_block(carry):
         position, next_position, key, chrom, state, results = carry
 
         def one(s, _):
-            return step_all(key, s, chrom), None
+            return _step(key, s, chrom, tables, config), None
 
         state, _ = lax.scan(one, state, None, length=block)
         finished = state.done & (position < idle)
-        out = jax.vmap(outcome)(state)
+        out = outcome(state)
         where = jnp.where(finished, position, n_items)  # out of range: dropped
         results = jax.tree_util.tree_map(lambda r, o: r.at[where].set(o, mode="drop"), results, out)
         order = jnp.cumsum(finished.astype(jnp.int32)) - 1
         fresh = jnp.minimum(next_position + order, idle)
         position = jnp.where(finished, fresh, position)
         next_position = jnp.minimum(next_position + jnp.sum(finished, dtype=jnp.int32), idle)
-        new_key, new_chrom, new_state = jax.vmap(load)(position)
+        new_key, new_chrom, new_state = load_all(position)
         key = _select_rows(finished, new_key, key)
         chrom = _select_rows(finished, new_chrom, chrom)
         state = _select_rows(finished, new_state, state)
         return position, next_position, key, chrom, state, results
 
     position = jnp.minimum(jnp.arange(slots, dtype=jnp.int32), idle)
-    key, chrom, state = jax.vmap(load)(position)
-    results = jax.tree_util.tree_map(
-        lambda x: jnp.zeros((n_items,) + x.shape[1:], x.dtype), jax.vmap(outcome)(state))
+    key, chrom, state = load_all(position)
+    results = jax.tree_util.tree_map(lambda x: jnp.zeros((n_items,) + x.shape[:-1], x.dtype), outcome(state))
     carry = (position, jnp.minimum(jnp.int32(slots), idle), key, chrom, state, results)
     carry = lax.while_loop(lambda c: jnp.any(c[0] < idle), run_block, carry)
     return carry[-1]
 
 
+def _slots_last(tree):
+    """A batch-first pytree (leading slot axis) made batch-last (the slot axis last)."""
+    return jax.tree_util.tree_map(lambda x: jnp.moveaxis(x, 0, -1), tree)
+
+
 def _select_rows(mask, on_true, on_false):
-    """Per-row select over a batched pytree: row i from on_true where mask[i] (keys included)."""
+    """Per-slot select over a batch-last pytree: slot s from on_true where mask[s] (keys included)."""
     def sel(a, b):
-        return lax.select(jnp.broadcast_to(mask.reshape(mask.shape + (1,) * (a.ndim - 1)), a.shape), a, b)
+        return lax.select(jnp.broadcast_to(mask, a.shape), a, b)
     return jax.tree_util.tree_map(sel, on_true, on_false)
 
 
@@ -617,7 +669,7 @@ def _mesh(devices) -> Mesh | None:
 
 
 def evaluate_population(key: jax.Array, chromosomes: Chromosome, n_episodes: int, tables: Tables,
-                        config: SimConfig, *, attackers: Attackers | None = None, chunk: int = 4096,
+                        config: SimConfig, *, attackers: Attackers | None = None, chunk: int = 1024,
                         block: int = 16, devices: Any = None) -> Evaluation:
     """Every chromosome of a population (leading axis P) against the same E episodes.
 
@@ -645,7 +697,7 @@ def evaluate_population(key: jax.Array, chromosomes: Chromosome, n_episodes: int
 
 
 def evaluate_items(item_keys: jax.Array, item_pop: jax.Array, population: Chromosome, tables: Tables,
-                   config: SimConfig, *, attackers: Attackers | None = None, slots: int = 4096, block: int = 16,
+                   config: SimConfig, *, attackers: Attackers | None = None, slots: int = 1024, block: int = 16,
                    devices: Any = None) -> Outcome:
     """Outcomes of an explicit work list: item i is chromosome item_pop[i] on the
     episode with key item_keys[i]; item_pop = -1 marks padding, which must come

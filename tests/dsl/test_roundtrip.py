@@ -462,6 +462,27 @@ def test_compiled_agrees_with_reference(module, seed, n, m):
     # the same key gives the same result, bit for bit
     again = jitted(key, ekey, view, hid, ig, fg)
     np.testing.assert_array_equal(np.asarray(again.vec), np.asarray(got.vec))
+    # a batch-last batch of episodes (both dispatch strategies) gives each episode's own result
+    views = [view] + [example_view(n, m, seed + e) for e in (1, 2)]
+    keys = jnp.stack([key, jax.random.key(seed + 7), jax.random.key(seed + 8)])
+    ekeys = jnp.stack([ekey, jax.random.key(seed + 9), jax.random.key(seed + 10)])
+    batch = batch_last(views)
+    inputs = [_inputs(table, n, seed + e) for e in range(3)]
+    hids, igs, fgs = (jnp.stack([x[j] for x in inputs], axis=-1) for j in range(3))
+    for grouped in (False, True):
+        out = table._module._dispatch(table.functions, keys, ekeys, batch, hids, igs, fgs, True, True, grouped=grouped)
+        for e in range(3):
+            one = table.act(keys[e], ekeys[e], views[e], *inputs[e])
+            np.testing.assert_array_equal(np.asarray(out.kind[..., e]), np.asarray(one.kind), err_msg=text)
+            np.testing.assert_allclose(np.asarray(out.vec[..., e]), np.asarray(one.vec), rtol=1e-5, atol=1e-5,
+                                       err_msg=f"grouped={grouped} episode {e}\n{text}")
+
+
+def batch_last(views):
+    """Episode views stacked batch-last (the simulator pool's layout): per-episode
+    scalars shared (equal in example_view), every other field gains a last axis."""
+    return type(views[0])(*(x if jnp.ndim(x) == 0 else jnp.stack(xs, axis=-1)
+                            for x, xs in zip(views[0], zip(*views))))
 
 
 # ---------------------------------------------------------------- randomness and tracing
