@@ -46,7 +46,7 @@ import numpy as np
 from hdsl.runtime import dp, ga
 from hdsl.runtime.chromosome import Chromosome, random_population
 from hdsl.runtime.runconfig import GAConfig, RunConfig
-from hdsl.runtime.stage1 import (Evaluator, chromosome_arrays, chromosome_from, evolve, take, wilson)
+from hdsl.runtime.stage1 import (Evaluator, chromosome_from, evolve, take, wilson)
 from hdsl.runtime.storage import StorageError, read_arrays, read_json, write_arrays, write_json
 
 ELITE_FRACTION = 0.2
@@ -126,12 +126,6 @@ def assemble(rng: np.random.Generator, allocation: dp.Allocation, libs: dict, n_
 def stack_arrays(items: list[dict], n_reds: int) -> Chromosome:
     return Chromosome(*(jnp.asarray(np.stack([it[f] for it in items])) for f in
                         ("hid", "warehouse", "igenes", "fgenes", "squad", "group_sizes")), n_reds=n_reds)
-
-
-def _chromosome_dicts(pop: Chromosome) -> list[dict]:
-    arrays = chromosome_arrays(pop)
-    n = arrays["hid"].shape[0]
-    return [{k: v[i] for k, v in arrays.items()} for i in range(n)]
 
 
 def _pad_groups(item: dict, g: int) -> dict:
