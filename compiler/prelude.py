@@ -333,10 +333,6 @@ def _pick_hot(s: AgentSet, hot, valid, target) -> Agent:
     return _select(valid, a, _null_agent(target))
 
 
-def _pick(s: AgentSet, idx, valid, target) -> Agent:
-    return _pick_hot(s, _member_ids(s.alive) == idx, valid, target)
-
-
 def _select(c, a, b):
     """Branch-free `if c then a else b` for scalars, vectors and agents.
 

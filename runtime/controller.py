@@ -158,10 +158,14 @@ def advance(turn, accel, pos, heading, speed, min_speed, max_speed, turn_rate, d
     theta = heading + turn_rate * turn * dt
     theta = jnp.mod(theta + jnp.pi, 2 * jnp.pi) - jnp.pi
     v = jnp.maximum(jnp.minimum(speed + accel * dt, max_speed), min_speed)
-    axis = min(1, theta.ndim)  # where pos keeps its components: (2,), (N, 2), (N, 2, S)
+    direction = heading_vector(theta)
+    return pos + direction * jnp.expand_dims(v * dt, min(1, theta.ndim)), theta, v, direction
+
+
+def heading_vector(theta):
+    """(cos, sin) of headings in pos's layout: () -> (2,), (N,) -> (N, 2), (N, S) -> (N, 2, S)."""
     sin, cos = sincos(theta)
-    direction = jnp.stack([cos, sin], axis=axis)
-    return pos + direction * jnp.expand_dims(v * dt, axis), theta, v, direction
+    return jnp.stack([cos, sin], axis=min(1, jnp.ndim(theta)))
 
 
-__all__ = ["SEEK", "MOVE", "STEER", "to_action", "apply_action", "advance", "sincos"]
+__all__ = ["SEEK", "MOVE", "STEER", "to_action", "apply_action", "advance", "heading_vector", "sincos"]

@@ -58,7 +58,7 @@ from hdsl.runtime.chromosome import (
     validate,
 )
 from hdsl.runtime.config import SimConfig
-from hdsl.runtime.controller import advance, sincos, to_action
+from hdsl.runtime.controller import advance, heading_vector, to_action
 
 _TWO_PI = 2.0 * math.pi
 
@@ -297,7 +297,7 @@ def reset(key: jax.Array, chromosome: Chromosome, tables: Tables, config: SimCon
     red_present = jnp.arange(n_reds) < jnp.sum(jnp.maximum(chromosome.group_sizes, 0))
     group, slot, size = assign_red_groups(jnp.where(red_present, bearing, 4 * math.pi), chromosome.group_sizes)
     red = Team(red_pos, red_heading, red_speed, red_present,
-               red_pos, red_heading, group, slot, size, _direction(red_heading))
+               red_pos, red_heading, group, slot, size, heading_vector(red_heading))
 
     houses = jnp.asarray(config.warehouses, jnp.float32)  # (W, 2)
     blue_pos = houses[jnp.mod(chromosome.warehouse, houses.shape[0])]
@@ -305,7 +305,7 @@ def reset(key: jax.Array, chromosome: Chromosome, tables: Tables, config: SimCon
     blue_speed = jnp.full((n_blues,), config.blue_min_speed, jnp.float32)
     b_slot, b_size = squad_slots(chromosome.squad)
     blue = Team(blue_pos, blue_heading, blue_speed, chromosome.squad >= 0,
-                blue_pos, blue_heading, chromosome.squad, b_slot, b_size, _direction(blue_heading))
+                blue_pos, blue_heading, chromosome.squad, b_slot, b_size, heading_vector(blue_heading))
 
     return State(blue=blue, red=red, attackers=attackers, target_alive=jnp.bool_(True),
                  t=jnp.int32(0), done=jnp.bool_(False), cause=jnp.int32(Cause.RUNNING),
@@ -323,15 +323,9 @@ def _limits(config: SimConfig, side: str):
     return f(config.red_min_speed), f(config.red_max_speed), f(config.red_turn_rate)
 
 
-def _direction(heading):
-    """(cos, sin) of a heading (K,) or (K, S), components on axis 1."""
-    sin, cos = sincos(heading)
-    return jnp.stack([cos, sin], axis=1)
-
-
 def _with_direction(team: Team) -> Team:
     """The team with its heading's unit vector filled in (a Team built by hand may lack it)."""
-    return team if team.dir is not None else replace(team, dir=_direction(team.heading))
+    return team if team.dir is not None else replace(team, dir=heading_vector(team.heading))
 
 
 def _velocity(team: Team):
