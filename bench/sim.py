@@ -20,9 +20,15 @@ chromosomes over the heuristic table, one sub-team). The simulators:
                shipped heuristics, random chromosomes: the pool's batch-last step
                with the grouped dispatch (each program run only on the agents
                whose hid names it; prelude._dispatch_grouped); compiled ahead of
-               time (lower().compile(), reported as compile_s), then timed.
-  hdsl_single  the same with a table of ONE heuristic (predictive_interception):
-               what the full table costs against a single-heuristic run.
+               time (lower().compile(), reported as compile_s), then timed. It
+               runs on every local device: one JAX CPU device per core
+               (runtime/devices.py; --cpu-devices N to choose), the work list
+               cut into one part per device, as the product runs it.
+  hdsl_1dev    the same on ONE device (one core), for comparison with numpy,
+               which runs on one core too (timed when there are several devices).
+  hdsl_single  the same as hdsl with a table of ONE heuristic
+               (predictive_interception): what the full table costs against a
+               single-heuristic run.
 
 Definition (printed with the results): agent_steps = (reds + blues) x steps of
 each episode until it ends, summed over the episodes timed (finished episodes
@@ -32,15 +38,17 @@ their mean lengths and win rates are printed and agree within sampling noise
 (hdsl's 64 teams share their episodes, common random numbers, so its numbers
 rest on fewer distinct launches than numpy's independent episodes).
 
---chunk is evaluate_population's pool size (default 1024, the product's
-default). The pool's tail (slots idle but still stepped once the work list is
-empty, and up to block - 1 steps after each end) costs about a quarter of the
-slot-steps at 10x15 with 8,192 episodes on 1,024 slots.
+--chunk is evaluate_population's pool size over all devices (default 512, the
+product's default; each device gets chunk / devices slots). The pool's tail
+(slots idle but still stepped once the work list is empty, and up to block - 1
+steps after each end) costs about a seventh of the slot-steps at 10x15 with
+8,192 episodes on 512 slots.
 
 Also printed: XLA's cost analysis of one vmapped simulator step (flops and
 transcendentals per episode-step), the fraction of this machine's peak that
-the measured hdsl rate implies (peak measured in the same run: a dense float32
-matmul, and a fused elementwise multiply-add), and the peak RSS of the process.
+the measured hdsl rate implies (peak measured in the same run on one device: a
+dense float32 matmul, and a fused elementwise multiply-add; the fraction is of
+that peak times the number of devices), and the peak RSS of the process.
 XLA counts a while loop's body once, so with the grouped dispatch the flops are a
 lower bound and so is the implied fraction of peak.
 
@@ -182,7 +190,8 @@ def time_numpy(config, n_reds, n_blues, pop, n_episodes: int, seed: int) -> dict
             "win_rate": float(out.win.mean()), "mean_steps": float(out.steps.mean())}
 
 
-def time_hdsl(tables, config, n_reds, n_blues, pop, n_episodes: int, seed: int, chunk: int) -> dict:
+def time_hdsl(tables, config, n_reds, n_blues, pop, n_episodes: int, seed: int, chunk: int,
+              devices=None) -> dict:
     from hdsl.runtime import sim
 
     p = math.gcd(n_episodes, pop.hid.shape[0])
@@ -191,7 +200,7 @@ def time_hdsl(tables, config, n_reds, n_blues, pop, n_episodes: int, seed: int, 
     pop = jax.tree_util.tree_map(jnp.asarray, pop)
     key = jax.random.key(seed)
     sim.check_inputs(pop, tables)
-    fn = jax.jit(lambda k, c: sim.evaluate_population(k, c, per, tables, config, chunk=chunk))
+    fn = jax.jit(lambda k, c: sim.evaluate_population(k, c, per, tables, config, chunk=chunk, devices=devices))
     t0 = time.perf_counter()
     compiled = fn.lower(key, pop).compile()
     compile_s = time.perf_counter() - t0
@@ -235,12 +244,13 @@ def step_cost(tables, config, n_reds, n_blues, pop, batch: int = 256) -> dict:
 # ---------------------------------------------------------------- one row
 
 
-def xla_fraction(cost: dict, rate_agent_steps: float, n_agents: int, peak: dict) -> dict:
+def xla_fraction(cost: dict, rate_agent_steps: float, n_agents: int, peak: dict, devices: int = 1) -> dict:
+    """The achieved GFLOP/s and its fraction of the peak (one device's) times `devices`."""
     eps = rate_agent_steps / n_agents  # episode-steps per second
     gflops = cost["flops_per_episode_step"] * eps / 1e9
     return dict(cost, achieved_gflops=round(gflops, 3),
-                fraction_of_matmul_peak=round(gflops / peak["matmul_gflops"], 4),
-                fraction_of_fma_peak=round(gflops / peak["fma_gflops"], 4))
+                fraction_of_matmul_peak=round(gflops / (devices * peak["matmul_gflops"]), 4),
+                fraction_of_fma_peak=round(gflops / (devices * peak["fma_gflops"]), 4))
 
 
 def project(rate: float | None, n_agents: int, mean_steps: float | None, budget: float, episodes: int,
@@ -265,12 +275,24 @@ def main(argv=None) -> int:
                     help="numpy budget per measurement (default: 15 in the matrix, none for one row)")
     ap.add_argument("--hdsl-seconds", type=float, default=None,
                     help="hdsl budget per measurement (default: 30 in the matrix, none for one row)")
-    ap.add_argument("--chunk", type=int, default=1024, help="evaluate_population's pool size (default 1024)")
+    ap.add_argument("--chunk", type=int, default=512,
+                    help="evaluate_population's pool size over all devices (default 512)")
+    ap.add_argument("--cpu-devices", type=int, default=None, metavar="N",
+                    help="JAX CPU devices to run hdsl on (default: one per core; 1: a single device)")
     ap.add_argument("--chromosomes", type=int, default=64, help="random chromosomes per row (default 64)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--breakdown", action="store_true",
                     help="also XLA's cost of the single-heuristic table and of each heuristic alone")
     args = ap.parse_args(argv)
+    if args.cpu_devices is not None and args.cpu_devices < 1:
+        ap.error("--cpu-devices must be >= 1")
+    if args.chunk < 1 or args.chromosomes < 1:
+        ap.error("--chunk and --chromosomes must be >= 1")
+    from hdsl.runtime.devices import use_cpu_cores
+
+    use_cpu_cores(args.cpu_devices)  # before any JAX operation
+    devices = jax.local_devices()
+    n_dev = len(devices)
 
     from hdsl.compiler.table import build_table
     from hdsl.heuristics import library_paths
@@ -287,7 +309,8 @@ def main(argv=None) -> int:
     config = SimConfig()
     t_start = time.perf_counter()
     load0 = os.getloadavg()
-    log(f"bench/sim.py: scenarios {scenarios}, episodes {sizes}; {DEFINITION}")
+    log(f"bench/sim.py: scenarios {scenarios}, episodes {sizes}; hdsl on {n_dev} device(s) {devices}; "
+        f"{DEFINITION}")
     blue = build_table(paths=library_paths())
     red = sim.default_red_table()
     single = blue.subset([SINGLE])
@@ -310,7 +333,7 @@ def main(argv=None) -> int:
         log(f"[{scen}] XLA cost analysis ...")
         cost = step_cost(tables, config, n_reds, n_blues, pop)
         cost_single = step_cost(tables_single, config, n_reds, n_blues, pop_single) if args.breakdown else None
-        done: dict[str, dict[int, dict]] = {"numpy": {}, "hdsl": {}, "hdsl_single": {}}
+        done: dict[str, dict[int, dict]] = {"numpy": {}, "hdsl": {}, "hdsl_1dev": {}, "hdsl_single": {}}
 
         def measure(name, episodes, budget, floor, run, first_cap=None):
             prev = max(done[name].values(), key=lambda r: r["episodes"], default=None)
@@ -336,38 +359,48 @@ def main(argv=None) -> int:
                          lambda e: time_numpy(config, n_reds, n_blues, pop, e, args.seed + 1), first_cap=first)
             hd = measure("hdsl", episodes, hdsl_budget, min(1024, episodes),
                          lambda e: time_hdsl(tables, config, n_reds, n_blues, pop, e, args.seed + 2, args.chunk))
+            h1 = (measure("hdsl_1dev", episodes, hdsl_budget, min(1024, episodes),
+                          lambda e: time_hdsl(tables, config, n_reds, n_blues, pop, e, args.seed + 2, args.chunk,
+                                              devices=devices[:1]))
+                  if n_dev > 1 else hd)
             hs = measure("hdsl_single", episodes, hdsl_budget, min(1024, episodes),
                          lambda e: time_hdsl(tables_single, config, n_reds, n_blues, pop_single, e, args.seed + 2,
                                              args.chunk))
             row = {
                 "scenario": scen, "reds": n_reds, "blues": n_blues, "episodes": episodes,
+                "devices": n_dev,
                 "agent_steps_per_s": {"oo": round(oo["rate"], 1), "numpy": round(nm["rate"], 1),
-                                      "hdsl": round(hd["rate"], 1), "hdsl_single": round(hs["rate"], 1)},
+                                      "hdsl": round(hd["rate"], 1), "hdsl_1dev": round(h1["rate"], 1),
+                                      "hdsl_single": round(hs["rate"], 1)},
                 "ratio_vs_oo": round(hd["rate"] / oo["rate"], 2),
                 "ratio_vs_numpy": round(hd["rate"] / nm["rate"], 3),
+                "ratio_vs_numpy_1dev": round(h1["rate"] / nm["rate"], 3),
                 "single_over_full": round(hs["rate"] / hd["rate"], 3),
                 "compile_s": round(hd["compile_s"], 2), "compile_s_single": round(hs["compile_s"], 2),
                 "timed_episodes": {"oo": oo["episodes"], "numpy": nm["episodes"], "hdsl": hd["episodes"],
-                                   "hdsl_single": hs["episodes"]},
+                                   "hdsl_1dev": h1["episodes"], "hdsl_single": hs["episodes"]},
                 "seconds": {"oo": round(oo["seconds"], 2), "numpy": round(nm["seconds"], 2),
-                            "hdsl": round(hd["seconds"], 2), "hdsl_single": round(hs["seconds"], 2)},
+                            "hdsl": round(hd["seconds"], 2), "hdsl_1dev": round(h1["seconds"], 2),
+                            "hdsl_single": round(hs["seconds"], 2)},
                 "mean_steps": {"oo": oo["mean_steps"], "numpy": round(nm["mean_steps"], 2),
                                "hdsl": round(hd["mean_steps"], 2), "hdsl_single": round(hs["mean_steps"], 2)},
                 "win_rate": {"numpy": round(nm["win_rate"], 4), "hdsl": round(hd["win_rate"], 4),
                              "hdsl_single": round(hs["win_rate"], 4)},
-                "xla": xla_fraction(cost, hd["rate"], n_agents, peak),
-                "xla_single": xla_fraction(cost_single, hs["rate"], n_agents, peak) if cost_single else None,
+                "xla": xla_fraction(cost, hd["rate"], n_agents, peak, n_dev),
+                "xla_single": xla_fraction(cost_single, hs["rate"], n_agents, peak, n_dev) if cost_single else None,
                 "peak": peak,
                 "peak_rss_mb": round(rss_mb(), 1),
                 "definition": DEFINITION,
                 "notes": (f"oo timed on {oo['episodes']} episode(s) within {oo_seconds:g} s, the same measurement "
                           f"for every batch size (its rate does not depend on the batch); hdsl = full "
-                          f"{len(blue.names)}-heuristic table, hdsl_single = {SINGLE} alone, both via "
-                          f"evaluate_population (pool of {args.chunk} slots), {args.chromosomes} random chromosomes x "
+                          f"{len(blue.names)}-heuristic table on {n_dev} device(s), hdsl_1dev = the same on one "
+                          f"device (one core, like numpy), hdsl_single = {SINGLE} alone on {n_dev} device(s), all via "
+                          f"evaluate_population (pool of {args.chunk} slots in all), {args.chromosomes} random "
+                          f"chromosomes x "
                           f"episodes / {args.chromosomes} shared episodes each (common random numbers: hdsl's win "
                           f"rate and mean steps come from fewer distinct launches than numpy's independent episodes)"),
             }
-            for k, want in (("numpy", nm), ("hdsl", hd), ("hdsl_single", hs)):
+            for k, want in (("numpy", nm), ("hdsl", hd), ("hdsl_1dev", h1), ("hdsl_single", hs)):
                 if want["episodes"] != episodes:
                     row["notes"] += f"; {k} timed on {want['episodes']} episodes (budget)"
             rows.append(row)
@@ -393,14 +426,16 @@ def main(argv=None) -> int:
         print(DEFINITION)
         print(f"peak: dense f32 matmul {peak['matmul_gflops']} GFLOP/s, fused f32 multiply-add "
               f"{peak['fma_gflops']} GFLOP/s")
-        hdr = (f"{'scenario':>8} {'episodes':>8} | {'oo':>8} {'numpy':>9} {'hdsl':>9} {'single':>9} | "
-               f"{'hdsl/oo':>7} {'hdsl/np':>7} {'sgl/full':>8} | {'compile':>7} | {'flop/es':>8} {'trans/es':>8} "
-               f"{'%matmul':>7} {'%fma':>6} | {'rss MB':>7}")
+        print(f"hdsl and single on {n_dev} device(s); 1dev: hdsl on one device (one core, as numpy)")
+        hdr = (f"{'scenario':>8} {'episodes':>8} | {'oo':>8} {'numpy':>9} {'hdsl':>9} {'1dev':>9} {'single':>9} | "
+               f"{'hdsl/oo':>7} {'hdsl/np':>7} {'1dev/np':>7} {'sgl/full':>8} | {'compile':>7} | {'flop/es':>8} "
+               f"{'trans/es':>8} {'%matmul':>7} {'%fma':>6} | {'rss MB':>7}")
         print(hdr)
         for r in rows:
             a, x = r["agent_steps_per_s"], r["xla"]
             print(f"{r['scenario']:>8} {r['episodes']:>8} | {a['oo']:>8.0f} {a['numpy']:>9.0f} {a['hdsl']:>9.0f} "
-                  f"{a['hdsl_single']:>9.0f} | {r['ratio_vs_oo']:>7.1f} {r['ratio_vs_numpy']:>7.2f} "
+                  f"{a['hdsl_1dev']:>9.0f} {a['hdsl_single']:>9.0f} | {r['ratio_vs_oo']:>7.1f} "
+                  f"{r['ratio_vs_numpy']:>7.2f} {r['ratio_vs_numpy_1dev']:>7.2f} "
                   f"{r['single_over_full']:>8.2f} | {r['compile_s']:>7.1f} | {x['flops_per_episode_step']:>8.0f} "
                   f"{x['transcendentals_per_episode_step']:>8.0f} {100 * x['fraction_of_matmul_peak']:>6.2f}% "
                   f"{100 * x['fraction_of_fma_peak']:>5.1f}% | {r['peak_rss_mb']:>7.0f}")

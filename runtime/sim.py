@@ -24,7 +24,9 @@ numbers). The last two run on a pool of `chunk` episode slots: slots step
 together in blocks of `block` steps, and after each block every slot whose
 episode has ended is refilled with the next episode of the work list, so a
 finished episode costs nothing but the rest of its block, and memory is bounded
-by the pool size. The work list is spread over all local devices.
+by the pool size. The work list is spread over all local devices; on a CPU,
+the commands ask JAX for one device per core first (runtime/devices.py), so
+every core simulates its own part of the list.
 
 Keys: every episode has its own key, `episode_keys(key, E)[e] = fold_in(key, e)`
 (so episode e is the same episode whatever E is). `reset` and `step` both take
@@ -663,7 +665,7 @@ def _mesh(devices) -> Mesh | None:
 
 
 def evaluate_population(key: jax.Array, chromosomes: Chromosome, n_episodes: int, tables: Tables,
-                        config: SimConfig, *, attackers: Attackers | None = None, chunk: int = 1024,
+                        config: SimConfig, *, attackers: Attackers | None = None, chunk: int = 512,
                         block: int = 16, devices: Any = None) -> Evaluation:
     """Every chromosome of a population (leading axis P) against the same E episodes.
 
@@ -671,7 +673,9 @@ def evaluate_population(key: jax.Array, chromosomes: Chromosome, n_episodes: int
     so differences in win rate come from the teams, not the draws.
 
     chunk: the number of episodes simulated at once (the pool size; memory is
-      O(chunk), whatever P * E is). block: steps between refills of the pool; a
+      O(chunk), whatever P * E is). The default, 512, was the fastest on a 2-core
+      CPU for the shipped table (docs/simulator.md); an accelerator wants far
+      more (tens of thousands). block: steps between refills of the pool; a
       finished episode idles for at most block - 1 steps. devices: where to run
       (default: all local devices); the P * E work list is cut into contiguous
       equal parts, one per device, each with a pool of chunk // devices slots.
@@ -691,21 +695,34 @@ def evaluate_population(key: jax.Array, chromosomes: Chromosome, n_episodes: int
 
 
 def evaluate_items(item_keys: jax.Array, item_pop: jax.Array, population: Chromosome, tables: Tables,
-                   config: SimConfig, *, attackers: Attackers | None = None, slots: int = 1024, block: int = 16,
+                   config: SimConfig, *, attackers: Attackers | None = None, slots: int = 512, block: int = 16,
                    devices: Any = None) -> Outcome:
     """Outcomes of an explicit work list: item i is chromosome item_pop[i] on the
     episode with key item_keys[i]; item_pop = -1 marks padding, which must come
     after every real item and costs nothing. Outcome leaves (W,).
 
     With fixed W, population size and slots, calls of any real length share one
-    compiled program; the pipeline uses this to compile once per team shape."""
+    compiled program; the pipeline uses this to compile once per team shape.
+    On several devices, device d runs items d, d + n, d + 2n, ... (n devices; the
+    list is padded to a multiple of n), each on a pool of slots // n slots."""
     mesh = _mesh(devices)
     n_dev = 1 if mesh is None else mesh.devices.size
     w = item_pop.shape[0]
-    if w % n_dev:
-        raise ValueError(f"the work list ({w}) must divide evenly over {n_dev} devices")
-    return _run_items_jit(item_keys, jnp.asarray(item_pop, jnp.int32), population, attackers, tables=tables,
-                          config=config, slots=max(1, slots // n_dev), block=block, mesh=mesh)
+    item_pop = jnp.asarray(item_pop, jnp.int32)
+    if n_dev == 1:
+        return _run_items_jit(item_keys, item_pop, population, attackers, tables=tables, config=config,
+                              slots=slots, block=block, mesh=mesh)
+    # Device d runs items d, d + n_dev, d + 2 n_dev, ...: each gets its share of the
+    # real items (the padding, a suffix of the list, stays a suffix of every part),
+    # and the list is padded with idle items to a multiple of n_dev.
+    pad = -w % n_dev
+    item_keys = jnp.concatenate([item_keys, jnp.broadcast_to(item_keys[:1], (pad,) + item_keys.shape[1:])])
+    item_pop = jnp.concatenate([item_pop, jnp.full((pad,), -1, jnp.int32)])
+    deal = lambda x: jnp.swapaxes(x.reshape((-1, n_dev) + x.shape[1:]), 0, 1).reshape(x.shape)  # noqa: E731
+    out = _run_items_jit(deal(item_keys), deal(item_pop), population, attackers, tables=tables, config=config,
+                         slots=max(1, slots // n_dev), block=block, mesh=mesh)
+    undeal = lambda x: jnp.swapaxes(x.reshape((n_dev, -1) + x.shape[1:]), 0, 1).reshape(x.shape)[:w]  # noqa: E731
+    return jax.tree_util.tree_map(undeal, out)
 
 
 def run_batch(key: jax.Array, chromosome: Chromosome, n_episodes: int, tables: Tables, config: SimConfig,

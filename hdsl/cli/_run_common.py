@@ -19,9 +19,16 @@ def add_config_flags(p, default_out: str) -> None:
 
 
 def load_config(args):
+    """The run's settings; also asks JAX for one CPU device per core (runtime/devices.py)
+    before anything has started JAX, so the evaluation uses every core."""
     from hdsl.runtime.config import ConfigError
+    from hdsl.runtime.devices import DeviceConfigError, use_cpu_cores
     from hdsl.runtime.runconfig import load_run_config
 
+    try:
+        use_cpu_cores()
+    except DeviceConfigError as exc:
+        raise UsageError(str(exc)) from None
     try:
         return load_run_config(args.preset, args.config, args.overrides, args.seed)
     except ConfigError as exc:

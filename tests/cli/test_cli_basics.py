@@ -107,3 +107,12 @@ def test_installed_console_script(files):
     assert "unknown builtin 'nearst'" in res.stderr
     res = subprocess.run([exe, "--help"], capture_output=True, text=True, timeout=120)
     assert res.returncode == 0 and "examples:" in res.stdout
+
+
+@pytest.mark.parametrize("command", ["run", "evolve"])
+def test_a_bad_device_count_is_a_usage_error(command, tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("HDSL_CPU_DEVICES", "two")
+    assert main([command, "--out", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err
+    assert "HDSL_CPU_DEVICES='two'" in err and "Traceback" not in err
+    assert not (tmp_path / "r").exists()

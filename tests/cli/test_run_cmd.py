@@ -1,4 +1,7 @@
-"""hdslc run end to end on a tiny grid: the report exists, and a killed run resumes to the same result."""
+"""hdslc run end to end on a tiny grid: the report exists, and a killed run resumes to the same result.
+
+The uninterrupted run uses one CPU device and the killed one two, so the
+comparison also checks that the results do not depend on the device count."""
 
 import json
 import os
@@ -17,15 +20,17 @@ TINY = ["--set", "ga.population=6", "--set", "ga.generations=2", "--set", "ga.ep
         "--set", "pipeline.rounds=2", "--set", "pipeline.heldout_episodes=16", "--set", "pipeline.baseline_population=6", "-q"]
 
 
-def _run(out):
+def _run(out, cpu_devices):
+    env = {k: v for k, v in os.environ.items() if k not in ("JAX_NUM_CPU_DEVICES", "XLA_FLAGS")}
     return subprocess.Popen([sys.executable, "-m", "hdsl", "run", "--out", str(out), *TINY],
+                            env=dict(env, HDSL_CPU_DEVICES=str(cpu_devices)),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
 @pytest.fixture(scope="module")
 def full_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("run") / "r"
-    p = _run(out)
+    p = _run(out, 1)
     _, err = p.communicate(timeout=1500)
     assert p.returncode == 0, err
     return out
@@ -44,14 +49,14 @@ def test_the_report_holds_every_figure(full_run):
 
 def test_a_killed_pipeline_resumes_to_the_same_result(full_run, tmp_path):
     out = tmp_path / "k"
-    p = _run(out)
+    p = _run(out, 2)
     deadline = time.time() + 1200
     while time.time() < deadline and p.poll() is None and not list(out.glob("pipeline/*/rounds.npz")):
         time.sleep(0.2)
     if p.poll() is None:
         os.kill(p.pid, signal.SIGKILL)
     p.wait(timeout=60)
-    p2 = _run(out)
+    p2 = _run(out, 2)
     _, err = p2.communicate(timeout=1500)
     assert p2.returncode == 0, err
     a = json.loads((full_run / "summary.json").read_text())["rows"]

@@ -458,10 +458,18 @@ b = chrom.random_chromosome(jax.random.key(12), 3, 2, 4, 1, 1, config.n_warehous
 c = chrom.make_chromosome(np.zeros(3), [0, 1, 2], np.zeros((3, 1)), np.full((3, 1), 0.5), n_reds=2)
 pop = chrom.stack([a, a, b, c])
 ev = sim.evaluate_population(jax.random.key(7), pop, 16, fakes.fake_tables(), config, chunk=6)
+# a work list of 11 real items and 2 idle ones (13: not a multiple of the 4 devices)
+members, episodes = np.array(%s), np.array(%s)
+keys = sim.episode_keys(jax.random.key(7), 16)[episodes]
+items = sim.evaluate_items(keys, np.concatenate([members, [-1, -1]]), pop, fakes.fake_tables(), config, slots=5)
 print(json.dumps({"devices": jax.device_count(),
                   **{f: np.asarray(getattr(ev.outcomes, f)).astype(int).tolist()
-                     for f in ("win", "steps", "cause", "reds_destroyed", "blues_lost")}}))
+                     for f in ("win", "steps", "cause", "reds_destroyed", "blues_lost")},
+                  "items_steps": np.asarray(items.steps).astype(int).tolist()}))
 """
+_ITEM_MEMBERS = [3, 0, 2, 2, 1, 3, 0, 1, 2, 3, 3]
+_ITEM_EPISODES = [0, 5, 15, 2, 7, 9, 1, 1, 14, 3, 12]
+_SHARDED = _SHARDED % (_ITEM_MEMBERS, _ITEM_EPISODES + [0, 0])
 
 
 def test_sharded_over_four_devices_matches_one(evaluation):
@@ -474,6 +482,10 @@ def test_sharded_over_four_devices_matches_one(evaluation):
     assert got["devices"] == 4
     for field in ("win", "steps", "cause", "reds_destroyed", "blues_lost"):
         assert got[field] == np.asarray(getattr(evaluation.outcomes, field)).astype(int).tolist(), field
+    # an explicit work list dealt over the devices (padded to a multiple of 4) gives each item its own episode
+    steps = np.asarray(evaluation.outcomes.steps)
+    assert got["items_steps"][:11] == [int(steps[m, e]) for m, e in zip(_ITEM_MEMBERS, _ITEM_EPISODES)]
+    assert len(got["items_steps"]) == 13
 
 
 # ---------------------------------------------------------------- inputs and views
