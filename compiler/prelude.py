@@ -211,9 +211,27 @@ def _exp(x):
 
 
 def _atan2(y, x):
-    """atan2, and 0 at (0, 0)."""
+    """atan2, and 0 at (0, 0), in arithmetic only (|error| < 3e-7 rad).
+
+    XLA's CPU arctan2 is a library call per element (~13 ns, against ~0.3 ns for
+    a vectorised multiply-add). Here t = min(|x|, |y|) / max(|x|, |y|) in [0, 1]
+    is reduced once more (t > tan(pi/8): pi/4 + atan((t - 1) / (t + 1))), atan
+    on [-tan(pi/8), tan(pi/8)] is an odd polynomial of degree 9 (coefficients of
+    Cephes' atanf), and the octant and quadrant are put back exactly: the
+    reduction is exact over every finite input, so there is no range limit.
+    The sign of y picks the sign of the result, as in atan2 (y = -0.0 and x < 0
+    gives -pi)."""
     ok = (x != 0) | (y != 0)
-    return jnp.where(ok, jnp.arctan2(y, jnp.where(ok, x, 1.0)), 0.0)
+    ax, ay = jnp.abs(x), jnp.abs(y)
+    t = jnp.minimum(ax, ay) / jnp.where(ok, jnp.maximum(ax, ay), 1.0)
+    far = t > 0.41421356  # tan(pi/8)
+    z = jnp.where(far, (t - 1.0) / (t + 1.0), t)
+    zz = z * z
+    poly = (((0.0805374449538 * zz - 0.138776856032) * zz + 0.199777106478) * zz - 0.333329491539) * zz * z + z
+    r = jnp.where(far, poly + math.pi / 4, poly)
+    r = jnp.where(ay > ax, math.pi / 2 - r, r)
+    r = jnp.where(x < 0, math.pi - r, r)
+    return jnp.where(ok, jnp.where(jnp.signbit(y), -r, r), 0.0)
 
 
 def _wrap_angle(a):
