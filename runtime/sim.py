@@ -619,16 +619,28 @@ def _select_rows(mask, on_true, on_false):
 
 
 def _run_items(item_keys, item_pop, population, attackers, *, tables, config, slots, block, mesh):
+    """The work list's outcomes, on one pool of `slots` or one pool per device.
+
+    On n devices, device d runs items d, d + n, d + 2n, ...: each gets its share
+    of the real items (the padding, a suffix of the list, stays a suffix of every
+    part), and the list is padded with idle items to a multiple of n."""
     if attackers is None:
         attackers = default_attackers(population.n_reds, tables.red, config)
     run = partial(_pool, tables=tables, config=config, slots=slots, block=block)
     if mesh is None:
         return run(item_keys, item_pop, population, attackers)
+    n_dev, w = mesh.devices.size, item_pop.shape[0]
+    pad = -w % n_dev
+    item_keys = jnp.concatenate([item_keys, jnp.broadcast_to(item_keys[:1], (pad,) + item_keys.shape[1:])])
+    item_pop = jnp.concatenate([item_pop, jnp.full((pad,), -1, jnp.int32)])
+    deal = lambda x: jnp.swapaxes(x.reshape((-1, n_dev) + x.shape[1:]), 0, 1).reshape(x.shape)  # noqa: E731
+    undeal = lambda x: jnp.swapaxes(x.reshape((n_dev, -1) + x.shape[1:]), 0, 1).reshape(x.shape)[:w]  # noqa: E731
     spec = PartitionSpec("d")
-    return jax.shard_map(
+    out = jax.shard_map(
         run, mesh=mesh, in_specs=(spec, spec, PartitionSpec(), PartitionSpec()),
         out_specs=spec, check_vma=False,
-    )(item_keys, item_pop, population, attackers)
+    )(deal(item_keys), deal(item_pop), population, attackers)
+    return jax.tree_util.tree_map(undeal, out)
 
 
 _run_items_jit = jax.jit(_run_items, static_argnames=("tables", "config", "slots", "block", "mesh"))
@@ -636,15 +648,11 @@ _run_items_jit = jax.jit(_run_items, static_argnames=("tables", "config", "slots
 
 def _evaluate(key, population, attackers, *, n_episodes, tables, config, slots, block, mesh, n_items):
     keys = episode_keys(key, n_episodes)
-    n_dev = 1 if mesh is None else mesh.devices.size
-    per_device = -(-n_items // n_dev)
-    work = jnp.arange(per_device * n_dev, dtype=jnp.int32)
-    item_pop = jnp.where(work < n_items, work // n_episodes, -1)
-    item_keys = keys[jnp.minimum(work, n_items - 1) % n_episodes]
-    results = _run_items(item_keys, item_pop, population, attackers, tables=tables, config=config,
-                         slots=slots, block=block, mesh=mesh)
+    work = jnp.arange(n_items, dtype=jnp.int32)
+    results = _run_items(keys[work % n_episodes], work // n_episodes, population, attackers, tables=tables,
+                         config=config, slots=slots, block=block, mesh=mesh)
     p = population_size(population)
-    outcomes = jax.tree_util.tree_map(lambda x: x[:n_items].reshape((p, n_episodes) + x.shape[1:]), results)
+    outcomes = jax.tree_util.tree_map(lambda x: x.reshape((p, n_episodes) + x.shape[1:]), results)
     return Evaluation(outcomes=outcomes, win_rate=jnp.mean(outcomes.win.astype(jnp.float32), axis=1))
 
 
@@ -677,8 +685,8 @@ def evaluate_population(key: jax.Array, chromosomes: Chromosome, n_episodes: int
       CPU for the shipped table (docs/simulator.md); an accelerator wants far
       more (tens of thousands). block: steps between refills of the pool; a
       finished episode idles for at most block - 1 steps. devices: where to run
-      (default: all local devices); the P * E work list is cut into contiguous
-      equal parts, one per device, each with a pool of chunk // devices slots.
+      (default: all local devices); the P * E work list is dealt over them
+      (see _run_items), each with a pool of chunk // devices slots.
       Results do not depend on chunk, block or the number of devices."""
     if n_episodes < 1:
         raise ValueError("n_episodes must be >= 1")
@@ -707,22 +715,8 @@ def evaluate_items(item_keys: jax.Array, item_pop: jax.Array, population: Chromo
     list is padded to a multiple of n), each on a pool of slots // n slots."""
     mesh = _mesh(devices)
     n_dev = 1 if mesh is None else mesh.devices.size
-    w = item_pop.shape[0]
-    item_pop = jnp.asarray(item_pop, jnp.int32)
-    if n_dev == 1:
-        return _run_items_jit(item_keys, item_pop, population, attackers, tables=tables, config=config,
-                              slots=slots, block=block, mesh=mesh)
-    # Device d runs items d, d + n_dev, d + 2 n_dev, ...: each gets its share of the
-    # real items (the padding, a suffix of the list, stays a suffix of every part),
-    # and the list is padded with idle items to a multiple of n_dev.
-    pad = -w % n_dev
-    item_keys = jnp.concatenate([item_keys, jnp.broadcast_to(item_keys[:1], (pad,) + item_keys.shape[1:])])
-    item_pop = jnp.concatenate([item_pop, jnp.full((pad,), -1, jnp.int32)])
-    deal = lambda x: jnp.swapaxes(x.reshape((-1, n_dev) + x.shape[1:]), 0, 1).reshape(x.shape)  # noqa: E731
-    out = _run_items_jit(deal(item_keys), deal(item_pop), population, attackers, tables=tables, config=config,
-                         slots=max(1, slots // n_dev), block=block, mesh=mesh)
-    undeal = lambda x: jnp.swapaxes(x.reshape((n_dev, -1) + x.shape[1:]), 0, 1).reshape(x.shape)[:w]  # noqa: E731
-    return jax.tree_util.tree_map(undeal, out)
+    return _run_items_jit(item_keys, jnp.asarray(item_pop, jnp.int32), population, attackers, tables=tables,
+                          config=config, slots=max(1, slots // n_dev), block=block, mesh=mesh)
 
 
 def run_batch(key: jax.Array, chromosome: Chromosome, n_episodes: int, tables: Tables, config: SimConfig,
