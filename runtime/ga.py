@@ -1,4 +1,4 @@
-"""The Stage 1 genetic algorithm: init / ask / tell over a pytree state.
+"""The Stage 1 genetic algorithm: init / ask / tell over a small state.
 
 The operators are the paper's (supplementary Table 2): random initialisation,
 elitism (the top fraction survives unchanged), tournament selection, single-point
@@ -20,6 +20,16 @@ sequence between agents, and mutation resamples single gene fields:
   genes stay integers and float genes floats: nothing is rounded.
 
 Fitness is maximised. ask() needs an evaluated population (after tell()).
+
+The GA's arrays are tiny (P x N genes), so it runs in NumPy, outside XLA: run
+eagerly in JAX, every operator compiled again for each cell's team shape, which
+was most of a small Stage 1's wall-clock (docs/simulator.md, "Stage 1's
+compilations"). Randomness still comes from the JAX key the caller passes
+(init and ask take one, as before): `rng(key)` seeds NumPy's PCG64 with the
+key's two 32-bit words through a SeedSequence, so the same key gives the same
+population on every platform, and a resumed run (keys fold_in(k_ask, g))
+repeats an uninterrupted one. The order of the draws from that stream is fixed
+and documented in docs/simulator.md.
 """
 
 from __future__ import annotations
@@ -28,9 +38,9 @@ import math
 from dataclasses import dataclass, field
 
 import jax
-import jax.numpy as jnp
+import numpy as np
 
-from hdsl.runtime.chromosome import INT_GENE_SPAN, Chromosome, random_population
+from hdsl.runtime.chromosome import INT_GENE_SPAN, Chromosome
 
 
 @dataclass(frozen=True)
@@ -57,93 +67,121 @@ class GAParams:
 @jax.tree_util.register_dataclass
 @dataclass(frozen=True)
 class GAState:
-    population: Chromosome  # leaves (P, ...)
-    fitness: jax.Array  # (P,) float32; -inf until evaluated
-    generation: jax.Array  # () int32: populations evaluated so far
+    population: Chromosome  # leaves (P, ...), NumPy arrays
+    fitness: np.ndarray  # (P,) float32; -inf until evaluated
+    generation: np.ndarray  # () int32: populations evaluated so far
     best: Chromosome  # the fittest chromosome seen (leaves without P)
-    best_fitness: jax.Array  # () float32
+    best_fitness: np.ndarray  # () float32
     evaluated: bool = field(default=False, metadata=dict(static=True))
 
 
-def init(key: jax.Array, params: GAParams) -> GAState:
-    """A random initial population, not yet evaluated."""
-    pop = random_population(key, params.population, params.n_blues, params.n_reds, params.n_heuristics,
-                            params.n_int, params.n_float, params.n_warehouses)
-    best = jax.tree_util.tree_map(lambda x: x[0], pop)
-    return GAState(pop, jnp.full((params.population,), -jnp.inf, jnp.float32), jnp.int32(0), best, jnp.float32(-jnp.inf))
+def rng(key) -> np.random.Generator:
+    """NumPy's PCG64 seeded from a JAX key (typed or raw uint32), via SeedSequence."""
+    data = jax.random.key_data(key) if jax.dtypes.issubdtype(getattr(key, "dtype", None), jax.dtypes.prng_key) else key
+    words = np.asarray(data, np.uint32).ravel()
+    return np.random.Generator(np.random.PCG64(np.random.SeedSequence([int(w) for w in words])))
 
 
-def tell(state: GAState, population: Chromosome, fitness: jax.Array, params: GAParams) -> GAState:
+def _as_numpy(c: Chromosome) -> Chromosome:
+    return Chromosome(*(np.asarray(getattr(c, f)) for f in ("hid", "warehouse", "igenes", "fgenes", "squad",
+                                                             "group_sizes")), n_reds=c.n_reds)
+
+
+def _take(c: Chromosome, idx) -> Chromosome:
+    return jax.tree_util.tree_map(lambda x: np.asarray(x)[idx], c)
+
+
+def random_genes(g: np.random.Generator, shape: tuple[int, ...], params: GAParams):
+    """(hid, warehouse, igenes, fgenes) drawn uniformly over their domains, in that order."""
+    hid = g.integers(0, params.n_heuristics, shape, dtype=np.int32)
+    warehouse = g.integers(0, params.n_warehouses, shape, dtype=np.int32)
+    igenes = g.integers(0, INT_GENE_SPAN, shape + (params.n_int,), dtype=np.int32)
+    fgenes = g.random(shape + (params.n_float,), dtype=np.float32)
+    return hid, warehouse, igenes, fgenes
+
+
+def init(key, params: GAParams) -> GAState:
+    """A random initial population, not yet evaluated: every gene uniform over its
+    domain (as chromosome.random_population), all blues in sub-team 0 and one
+    group of all the reds."""
+    P, N = params.population, params.n_blues
+    hid, wh, ig, fg = random_genes(rng(key), (P, N), params)
+    pop = Chromosome(hid, wh, ig, fg, np.zeros((P, N), np.int32), np.full((P, 1), params.n_reds, np.int32),
+                     int(params.n_reds))
+    return GAState(pop, np.full((P,), -np.inf, np.float32), np.int32(0), _take(pop, 0), np.float32(-np.inf))
+
+
+def tell(state: GAState, population: Chromosome, fitness, params: GAParams) -> GAState:
     """Record the fitness of an evaluated population."""
-    fitness = jnp.asarray(fitness, jnp.float32)
-    i = jnp.argmax(fitness)  # lowest index among ties
-    cand = jax.tree_util.tree_map(lambda x: x[i], population)
-    better = fitness[i] > state.best_fitness
-    best = jax.tree_util.tree_map(lambda a, b: jnp.where(better, a, b), cand, state.best)
-    return GAState(population, fitness, state.generation + 1, best, jnp.maximum(fitness[i], state.best_fitness), True)
+    population = _as_numpy(population)
+    fitness = np.asarray(fitness, np.float32)
+    i = int(np.argmax(fitness))  # lowest index among ties
+    best_fitness = np.float32(state.best_fitness)
+    better = bool(fitness[i] > best_fitness)
+    best = _take(population, i) if better else _as_numpy(state.best)
+    return GAState(population, fitness, np.int32(int(state.generation) + 1), best,
+                   np.float32(max(fitness[i], best_fitness)), True)
 
 
-def rank_order(fitness: jax.Array) -> jax.Array:
+def rank_order(fitness) -> np.ndarray:
     """Indices from fittest to least fit; ties keep population order."""
-    return jnp.argsort(-fitness, stable=True)
+    return np.argsort(-np.asarray(fitness), kind="stable")
 
 
-def _tournament(key, fitness, n_children, size):
-    picks = jax.random.randint(key, (n_children, size), 0, fitness.shape[0])
-    f = fitness[picks]
-    winner = jnp.argmax(f, axis=1)  # first among ties
-    return jnp.take_along_axis(picks, winner[:, None], axis=1)[:, 0]
+def tournament(g: np.random.Generator, fitness, n_children: int, size: int) -> np.ndarray:
+    """n_children winners, each the fittest (first among ties) of `size` uniform picks."""
+    fitness = np.asarray(fitness)
+    picks = g.integers(0, fitness.shape[0], (n_children, size))
+    winner = np.argmax(fitness[picks], axis=1)
+    return picks[np.arange(n_children), winner]
 
 
-def crossover_one(key, a: Chromosome, b: Chromosome, rate: float) -> Chromosome:
-    """Single-point crossover of two chromosomes between agent genes."""
-    n = a.hid.shape[-1]
-    k_do, k_cut = jax.random.split(key)
-    do = jax.random.uniform(k_do) < rate
-    cut = jax.random.randint(k_cut, (), 1, max(n, 2))
-    take_b = do & (jnp.arange(n) >= cut) & (n > 1)
+def crossover(g: np.random.Generator, a: Chromosome, b: Chromosome, rate: float) -> Chromosome:
+    """Single-point crossover of two batches of chromosomes (leading axis C), between agent genes:
+    draws do ~ U[0, 1) (C,), then cut ~ U{1..N-1} (C,)."""
+    c, n = a.hid.shape
+    do = g.random(c) < rate
+    cut = g.integers(1, max(n, 2), c)
+    take_b = do[:, None] & (np.arange(n)[None, :] >= cut[:, None]) & (n > 1)
 
     def mix(x, y):
-        m = take_b.reshape(take_b.shape + (1,) * (x.ndim - 1))
-        return jnp.where(m, y, x)
+        m = take_b.reshape(take_b.shape + (1,) * (x.ndim - 2))
+        return np.where(m, y, x)
 
-    return Chromosome(
-        hid=mix(a.hid, b.hid), warehouse=mix(a.warehouse, b.warehouse), igenes=mix(a.igenes, b.igenes),
-        fgenes=mix(a.fgenes, b.fgenes), squad=a.squad, group_sizes=a.group_sizes, n_reds=a.n_reds,
-    )
+    return Chromosome(mix(a.hid, b.hid), mix(a.warehouse, b.warehouse), mix(a.igenes, b.igenes),
+                      mix(a.fgenes, b.fgenes), a.squad, a.group_sizes, a.n_reds)
 
 
-def mutate_one(key, c: Chromosome, params: GAParams) -> Chromosome:
-    """Resample each gene field independently with probability params.mutation."""
-    ks = jax.random.split(key, 8)
+def mutate(g: np.random.Generator, c: Chromosome, params: GAParams) -> Chromosome:
+    """Resample each gene field independently with probability params.mutation: per
+    field (hid, warehouse, igenes, fgenes) a mask ~ U[0, 1) < rate, then fresh values."""
     p = params.mutation
-    n = c.hid.shape[-1]
 
-    def resample(k_mask, x, fresh):
-        return jnp.where(jax.random.uniform(k_mask, x.shape) < p, fresh, x)
+    def resample(x, fresh):
+        return np.where(g.random(x.shape) < p, fresh(x.shape), x).astype(x.dtype)
 
-    hid = resample(ks[0], c.hid, jax.random.randint(ks[1], (n,), 0, params.n_heuristics, jnp.int32))
-    wh = resample(ks[2], c.warehouse, jax.random.randint(ks[3], (n,), 0, params.n_warehouses, jnp.int32))
-    ig = resample(ks[4], c.igenes, jax.random.randint(ks[5], c.igenes.shape, 0, INT_GENE_SPAN, jnp.int32))
-    fg = resample(ks[6], c.fgenes, jax.random.uniform(ks[7], c.fgenes.shape, jnp.float32))
+    hid = resample(c.hid, lambda s: g.integers(0, params.n_heuristics, s, dtype=np.int32))
+    wh = resample(c.warehouse, lambda s: g.integers(0, params.n_warehouses, s, dtype=np.int32))
+    ig = resample(c.igenes, lambda s: g.integers(0, INT_GENE_SPAN, s, dtype=np.int32))
+    fg = resample(c.fgenes, lambda s: g.random(s, dtype=np.float32))
     return Chromosome(hid, wh, ig, fg, c.squad, c.group_sizes, c.n_reds)
 
 
-def ask(key: jax.Array, state: GAState, params: GAParams) -> Chromosome:
-    """The next population: elites unchanged, then children of tournament-selected parents."""
+def ask(key, state: GAState, params: GAParams) -> Chromosome:
+    """The next population: elites unchanged, then children of tournament-selected parents.
+
+    One stream, rng(key), drawn in this order: parents a, parents b (tournaments),
+    crossover, mutation."""
     P, E = params.population, params.n_elites
-    order = rank_order(state.fitness)
-    elites = jax.tree_util.tree_map(lambda x: x[order[:E]], state.population)
+    pop = _as_numpy(state.population)
+    fitness = np.asarray(state.fitness)
+    elites = _take(pop, rank_order(fitness)[:E])
     n_children = P - E
     if n_children == 0:
         return elites
-    k_a, k_b, k_x, k_m = jax.random.split(key, 4)
-    pa = _tournament(k_a, state.fitness, n_children, params.tournament)
-    pb = _tournament(k_b, state.fitness, n_children, params.tournament)
-    A = jax.tree_util.tree_map(lambda x: x[pa], state.population)
-    B = jax.tree_util.tree_map(lambda x: x[pb], state.population)
-    xkeys = jax.random.split(k_x, n_children)
-    mkeys = jax.random.split(k_m, n_children)
-    children = jax.vmap(lambda k, a, b: crossover_one(k, a, b, params.crossover))(xkeys, A, B)
-    children = jax.vmap(lambda k, c: mutate_one(k, c, params))(mkeys, children)
-    return jax.tree_util.tree_map(lambda e, c: jnp.concatenate([e, c]), elites, children)
+    g = rng(key)
+    pa = tournament(g, fitness, n_children, params.tournament)
+    pb = tournament(g, fitness, n_children, params.tournament)
+    children = crossover(g, _take(pop, pa), _take(pop, pb), params.crossover)
+    children = mutate(g, children, params)
+    return jax.tree_util.tree_map(lambda e, c: np.concatenate([e, c]), elites, children)

@@ -114,23 +114,31 @@ class Evaluator:
             raise ValueError(f"team {population.n_reds}x{b} exceeds the padded shape {R}x{B}")
         extra = B - b
 
-        def pad(x, fill):
-            return jnp.concatenate([x, jnp.full((p, extra) + x.shape[2:], fill, x.dtype)], axis=1)
+        def pad(x, fill):  # NumPy: an eager jnp op would compile again for every cell's shape
+            x = np.asarray(x)
+            return np.concatenate([x, np.full((p, extra) + x.shape[2:], fill, x.dtype)], axis=1)
 
-        sizes = population.group_sizes
+        sizes = np.asarray(population.group_sizes)
         return Chromosome(pad(population.hid, 0), pad(population.warehouse, 0), pad(population.igenes, 0),
                           pad(population.fgenes, 0.0), pad(population.squad, -1), sizes, n_reds=R)
 
     def wins(self, key, population: Chromosome, n_episodes: int) -> np.ndarray:
+        """Wins of each chromosome over episodes 0..n-1 of `key`: (P,) int64."""
+        return self.outcomes(key, population, n_episodes).sum(axis=1, dtype=np.int64)
+
+    def outcomes(self, key, population: Chromosome, n_episodes: int) -> np.ndarray:
+        """Each chromosome's result on each episode of `key`: (P, n) bool, True = blue won.
+        Episode e is the same for every chromosome (common random numbers), so the
+        rows can be compared pairwise."""
         from hdsl.runtime.sim import episode_keys, evaluate_items
 
         population = self.pad_team(population)
         n = int(population.hid.shape[0])
         keys = episode_keys(key, n_episodes)
-        out = np.zeros(n, np.int64)
+        out = np.zeros((n, n_episodes), bool)
         for start in range(0, n, self.pop):
             idx = np.arange(start, min(n, start + self.pop))
-            batch = take(population, jnp.asarray(np.resize(idx, self.pop)))  # pad by repeating
+            batch = take(population, np.resize(idx, self.pop))  # pad by repeating (NumPy indexing, nothing compiles)
             pairs_p = np.repeat(np.arange(len(idx)), n_episodes)
             pairs_e = np.tile(np.arange(n_episodes), len(idx))
             for s0 in range(0, len(pairs_p), self.items):
@@ -140,8 +148,7 @@ class Evaluator:
                 item_pop = jnp.asarray(np.concatenate([pp, np.full(fill, -1)]), jnp.int32)
                 item_keys = keys[jnp.asarray(np.concatenate([ee, np.zeros(fill, np.int64)]))]
                 res = evaluate_items(item_keys, item_pop, batch, self.tables, self.sim, slots=self.slots)
-                win = np.asarray(res.win)[: len(pp)]
-                np.add.at(out, start + pp, win.astype(np.int64))
+                out[start + pp, ee] = np.asarray(res.win)[: len(pp)].astype(bool)
         return out
 
 

@@ -29,11 +29,13 @@ def test_elites_survive_unchanged():
 
 def test_crossover_exchanges_exactly_the_tail():
     pop = random_population(jax.random.key(3), 2, 6, 3, 11, 2, 3, 4)
-    a = jax.tree_util.tree_map(lambda x: x[0], pop)
-    b = jax.tree_util.tree_map(lambda x: x[1], pop)
+    a1 = jax.tree_util.tree_map(lambda x: np.asarray(x)[:1], pop)  # batches of one
+    b1 = jax.tree_util.tree_map(lambda x: np.asarray(x)[1:], pop)
+    a = jax.tree_util.tree_map(lambda x: x[0], a1)
+    b = jax.tree_util.tree_map(lambda x: x[0], b1)
     seen_cuts = set()
     for s in range(40):
-        child = ga.crossover_one(jax.random.key(s), a, b, rate=1.0)
+        child = jax.tree_util.tree_map(lambda x: x[0], ga.crossover(ga.rng(jax.random.key(s)), a1, b1, rate=1.0))
         from_b = np.asarray(child.hid) == np.asarray(b.hid)
         from_a = np.asarray(child.hid) == np.asarray(a.hid)
         # find the cut: the first agent taken from b in every field at once
@@ -47,15 +49,14 @@ def test_crossover_exchanges_exactly_the_tail():
         seen_cuts.add(cut)
         del from_a, from_b
     assert len(seen_cuts) >= 4  # the cut point varies
-    copy = ga.crossover_one(jax.random.key(0), a, b, rate=0.0)
-    np.testing.assert_array_equal(np.asarray(copy.hid), np.asarray(a.hid))
+    copy = ga.crossover(ga.rng(jax.random.key(0)), a1, b1, rate=0.0)
+    np.testing.assert_array_equal(np.asarray(copy.hid), np.asarray(a1.hid))
 
 
 def test_mutation_rate_matches_setting():
     p = params(mutation=0.1, n_blues=8, n_int=3, n_float=4)
-    pop = random_population(jax.random.key(5), 400, 8, 3, 11, 3, 4, 4)
-    keys = jax.random.split(jax.random.key(6), 400)
-    mutated = jax.vmap(lambda k, c: ga.mutate_one(k, c, p))(keys, pop)
+    pop = jax.tree_util.tree_map(np.asarray, random_population(jax.random.key(5), 400, 8, 3, 11, 3, 4, 4))
+    mutated = ga.mutate(ga.rng(jax.random.key(6)), pop, p)
     # float genes: a resample is a change with probability 1
     changed = np.mean(np.asarray(mutated.fgenes) != np.asarray(pop.fgenes))
     n = 400 * 8 * 4
@@ -70,11 +71,11 @@ def test_mutation_rate_matches_setting():
 
 
 def test_tournament_selects_fitter_parents():
-    fitness = jnp.arange(1000, dtype=jnp.float32) / 1000
-    picks = ga._tournament(jax.random.key(7), fitness, 20000, 2)
+    fitness = np.arange(1000, dtype=np.float32) / 1000
+    picks = ga.tournament(ga.rng(jax.random.key(7)), fitness, 20000, 2)
     # the expected winner of a 2-tournament of U[0,1] fitness has mean 2/3
     assert abs(float(fitness[picks].mean()) - 2 / 3) < 0.01
-    picks4 = ga._tournament(jax.random.key(8), fitness, 20000, 4)
+    picks4 = ga.tournament(ga.rng(jax.random.key(8)), fitness, 20000, 4)
     assert float(fitness[picks4].mean()) > float(fitness[picks].mean()) + 0.1
 
 
@@ -122,3 +123,31 @@ def test_tiny_teams(n_blues):
     state = ga.tell(state, state.population, jnp.arange(8.0), p)
     nxt = ga.ask(jax.random.key(1), state, p)
     assert nxt.hid.shape == (8, n_blues)
+
+
+def test_random_streams_are_numpy_pcg64_seeded_by_the_key():
+    """The documented stream (docs/simulator.md): rng(key) = PCG64(SeedSequence(key words)),
+    init draws hid, warehouse, igenes, fgenes in that order; same key, same draws, and
+    nothing is left on a device (the GA compiles nothing)."""
+    p = params(population=16)
+    key = jax.random.key(21)
+    words = [int(w) for w in np.asarray(jax.random.key_data(key))]
+    g = np.random.Generator(np.random.PCG64(np.random.SeedSequence(words)))
+    state = ga.init(key, p)
+    np.testing.assert_array_equal(state.population.hid, g.integers(0, 11, (16, 5), dtype=np.int32))
+    np.testing.assert_array_equal(state.population.warehouse, g.integers(0, 4, (16, 5), dtype=np.int32))
+    assert all(isinstance(x, np.ndarray) for x in jax.tree_util.tree_leaves(state.population))
+    state = ga.tell(state, state.population, np.linspace(0, 1, 16), p)
+    a, b = ga.ask(jax.random.key(3), state, p), ga.ask(jax.random.key(3), state, p)
+    for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)):
+        assert isinstance(x, np.ndarray)
+        np.testing.assert_array_equal(x, y)
+
+
+def test_accepts_device_arrays_from_a_checkpoint():
+    p = params(population=8)
+    state = ga.init(jax.random.key(0), p)
+    dev = jax.tree_util.tree_map(jnp.asarray, state.population)
+    state = ga.tell(state, dev, jnp.arange(8.0), p)
+    nxt = ga.ask(jax.random.key(1), state, p)
+    assert nxt.hid.shape == (8, 5) and int(state.generation) == 1 and float(state.best_fitness) == 7.0
