@@ -6,8 +6,8 @@ observations, constants), so neither can drift from the language:
 
 - ``HdslLexer`` is registered with Pygments under the name ``hdsl`` (the
   ``pygments.lexers`` entry point in pyproject.toml), so Sphinx, MkDocs,
-  Jupyter and ``rich`` highlight ``hdsl`` code blocks; ``hdslc`` uses it
-  wherever it prints source to a terminal.
+  Jupyter and ``rich`` highlight ``hdsl`` code blocks; ``hdslc fmt`` uses it
+  (``print_source``) when it prints source to a terminal.
 - ``textmate_grammar()`` is the grammar the VS Code extension ships
   (``editors/vscode/syntaxes/hdsl.tmLanguage.json``); regenerate it with
   ``python -m hdsl.dsl.highlight textmate > editors/vscode/syntaxes/hdsl.tmLanguage.json``.
@@ -114,15 +114,15 @@ def lexer() -> HdslLexer:
     return HdslLexer()
 
 
-def highlight_terminal(text: str, console) -> None:
-    """Print hdsl source to a rich console, highlighted when it is a terminal."""
+def print_source(text: str, console, plain) -> None:
+    """Print hdsl source: highlighted on a rich console that is a terminal,
+    else through ``plain(text)`` unchanged (pipes and files get the bare text)."""
     if not console.is_terminal:
-        sys.stdout.write(text if text.endswith("\n") else text + "\n")
-        sys.stdout.flush()
+        plain(text)
         return
     from rich.syntax import Syntax
 
-    console.print(Syntax(text.rstrip("\n"), HdslLexer(), theme="ansi_dark", background_color="default", word_wrap=False))
+    console.print(Syntax(text, HdslLexer(), theme="ansi_dark", background_color="default", word_wrap=False))
 
 
 # ---------------------------------------------------------------- TextMate

@@ -59,7 +59,9 @@ def run(args, ui) -> int:
             if out != text:
                 write_atomic(f, out)
         else:
-            ui.out(out.rstrip("\n"))
+            from hdsl.dsl.highlight import print_source  # coloured on a terminal, the bare text elsewhere
+
+            print_source(out.rstrip("\n"), ui.console, ui.out)
     if args.check:
         for f in changed:
             ui.error(f"would reformat {f}")

@@ -75,10 +75,11 @@ def _units(ch: str, encoding: str) -> int:
 
 def to_units(line_text: str, col: int, encoding: str) -> int:
     """A code-point column of a line as the client's column."""
-    col = max(0, min(col, len(line_text)))
+    col = max(0, col)
+    past = max(0, col - len(line_text))  # past the end of the line (a span at end of file): as many units as columns
     if encoding == "utf-32":
         return col
-    return sum(_units(c, encoding) for c in line_text[:col])
+    return sum(_units(c, encoding) for c in line_text[: col - past]) + past
 
 
 def from_units(line_text: str, units: int, encoding: str) -> int:
@@ -94,10 +95,12 @@ def from_units(line_text: str, units: int, encoding: str) -> int:
 
 
 def span_range(span: Span, lines: list[str]) -> tuple[tuple[int, int], tuple[int, int]]:
-    """A diagnostic's 1-based span as 0-based ((line, col), (line, col)) in code points, clamped to the text."""
+    """A diagnostic's 1-based span as 0-based ((line, col), (line, col)) in code points, the
+    line clamped to the text; a column past the end of its line is kept, as `hdslc check` reports it
+    (LSP clients treat it as the end of the line)."""
     def clamp(line: int, col: int) -> tuple[int, int]:
         li = max(0, min(line - 1, len(lines) - 1))
-        return li, max(0, min(col - 1, len(lines[li])))
+        return li, max(0, col - 1)
 
     start = clamp(span.line, span.col)
     end = clamp(span.end_line, span.end_col)
