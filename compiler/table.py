@@ -12,9 +12,9 @@ from pathlib import Path
 from typing import Sequence
 
 from hdsl.compiler import codegen
-from hdsl.dsl.checker import CheckedProgram, check
-from hdsl.dsl.diagnostics import Diagnostic, DiagnosticError, Span
-from hdsl.dsl.parser import decode, parse
+from hdsl.dsl.checker import CheckedProgram
+from hdsl.dsl.diagnostics import NO_SPAN, Diagnostic, DiagnosticError
+from hdsl.dsl.frontend import check_paths, check_sources, read_files
 
 
 @dataclass(frozen=True)
@@ -92,57 +92,22 @@ def _load_module(source: str, thash: str) -> types.ModuleType:
     return module
 
 
-def load_sources(items: Sequence[tuple[str, str]]) -> tuple[list[CheckedProgram], list[Diagnostic]]:
-    """Parse and check (path, text) pairs; all diagnostics of all files."""
-    programs: list[CheckedProgram] = []
-    diags: list[Diagnostic] = []
-    first_seen: dict[str, str] = {}
-    for path, text in items:
-        module, d = parse(text, path)
-        diags.extend(d)
-        if module is None or d:
-            continue
-        checked, d = check(module)
-        diags.extend(d)
-        if d:
-            continue
-        for cp in checked.programs:
-            if cp.name in first_seen:
-                diags.append(Diagnostic(path, cp.program.name_span, f"program '{cp.name}' is already defined in {first_seen[cp.name]}", "redefinition"))
-                continue
-            first_seen[cp.name] = path
-            programs.append(cp)
-    return programs, diags
-
-
-def read_files(paths: Sequence[str | Path]) -> tuple[list[tuple[str, str]], list[Diagnostic]]:
-    items, diags = [], []
-    for p in paths:
-        p = str(p)
-        try:
-            data = Path(p).read_bytes()
-        except OSError as exc:
-            diags.append(Diagnostic(p, Span(1, 1, 1, 2), f"cannot read file: {exc.strerror or exc}", "io"))
-            continue
-        text, d = decode(data, p)
-        diags.extend(d)
-        if text is not None:
-            items.append((p, text))
-    return items, diags
-
-
 def build_table(paths: Sequence[str | Path] = (), sources: Sequence[tuple[str, str]] = (), kind: str = "heuristic") -> HeuristicTable:
     """Compile files and/or (path, text) sources into a table of programs of one kind.
 
-    Raises DiagnosticError with every diagnostic when anything fails to check."""
-    items, diags = read_files(paths)
-    items = list(items) + list(sources)
-    programs, d = load_sources(items)
-    diags.extend(d)
-    programs = [cp for cp in programs if cp.kind == kind] if not diags else programs
+    The front end is ``dsl.frontend.check_paths``. Raises DiagnosticError with
+    every diagnostic when anything fails to check."""
+    front = check_paths(paths, sources)
+    diags = list(front.diagnostics)
+    programs = [cp for cp in front.programs if cp.kind == kind] if not diags else list(front.programs)
     if not diags and not programs:
-        where = items[0][0] if items else "<no input>"
-        diags.append(Diagnostic(where, Span(1, 1, 1, 2), f"no {kind} programs to compile", "empty"))
+        where = next(iter(front.sources), "<no input>")
+        diags.append(Diagnostic(where, NO_SPAN, f"no {kind} programs to compile", "empty"))
     if diags:
-        raise DiagnosticError(diags, dict(items))
+        raise DiagnosticError(diags, dict(front.sources))
     return HeuristicTable(programs)
+
+
+# The front end's entry points under the names this module has always exported.
+load_sources = check_sources
+__all__ = ["HeuristicTable", "ParamSpec", "build_table", "load_sources", "read_files"]

@@ -361,13 +361,7 @@ def check(module: A.Module) -> tuple[CheckedModule, list[Diagnostic]]:
 
 
 def check_source(text: str, path: str = "<string>") -> tuple[CheckedModule | None, list[Diagnostic]]:
-    """Parse and check source text in one call."""
-    from hdsl.dsl.parser import parse
+    """Parse and check source text in one call (``dsl.frontend.check_text``)."""
+    from hdsl.dsl.frontend import check_text
 
-    module, diags = parse(text, path)
-    if module is None or diags:
-        return None, diags
-    checked, diags = check(module)
-    if diags:
-        return None, diags
-    return checked, []
+    return check_text(text, path)

@@ -14,6 +14,8 @@ import difflib
 from dataclasses import dataclass, field
 from typing import Iterable, Sequence
 
+from hdsl.dsl.errors import UserError
+
 
 @dataclass(frozen=True, order=True)
 class Span:
@@ -61,7 +63,7 @@ class Diagnostic:
         }
 
 
-class DiagnosticError(Exception):
+class DiagnosticError(UserError):
     """Raised by convenience APIs (``compile_files``) when a phase reported errors."""
 
     def __init__(self, diagnostics: Sequence[Diagnostic], sources: dict[str, str] | None = None):

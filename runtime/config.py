@@ -30,6 +30,8 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from hdsl.dsl.errors import UserError
+
 Point = tuple[float, float]
 
 # Four warehouses on a ring of radius 0.4 around the target (east, north, west,
@@ -43,7 +45,7 @@ _DEFAULT_WAREHOUSES: tuple[Point, ...] = (
 )
 
 
-class ConfigError(ValueError):
+class ConfigError(UserError, ValueError):
     """A configuration that cannot be used; the message names the file and the field."""
 
 

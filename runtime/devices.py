@@ -20,11 +20,13 @@ from __future__ import annotations
 
 import os
 
+from hdsl.dsl.errors import UserError
+
 ENV = "HDSL_CPU_DEVICES"
 _XLA_FLAG = "xla_force_host_platform_device_count"
 
 
-class DeviceConfigError(ValueError):
+class DeviceConfigError(UserError, ValueError):
     """HDSL_CPU_DEVICES is not a positive integer."""
 
 

@@ -74,8 +74,11 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
+from hdsl.dsl.errors import UserError
+
 __all__ = [
     "Allocation",
+    "ArgumentError",
     "InfeasibleError",
     "TableError",
     "check_table",
@@ -93,12 +96,16 @@ __all__ = [
 PTABLE_RELPATH = Path("stage1") / "ptable.json"
 
 
-class TableError(ValueError):
+class TableError(UserError, ValueError):
     """A win-rate table (file or array) is malformed: shape, values, JSON."""
 
 
-class InfeasibleError(ValueError):
+class InfeasibleError(UserError, ValueError):
     """No allocation exists for these numbers of attackers and defenders."""
+
+
+class ArgumentError(UserError, ValueError):
+    """An argument out of range: k, b_max, top, a target rate, a group of an allocation."""
 
 
 # --------------------------------------------------------------------------- #
@@ -130,10 +137,10 @@ class Allocation:
         groups = []
         for g in self.groups:
             if len(g) != 2:
-                raise ValueError(f"a group is a (reds, blues) pair, got {g!r}")
+                raise ArgumentError(f"a group is a (reds, blues) pair, got {g!r}")
             r, b = (int(x) for x in g)
             if r < 1 or b < 1:
-                raise ValueError(f"a group needs at least 1 red and 1 blue, got ({r}, {b})")
+                raise ArgumentError(f"a group needs at least 1 red and 1 blue, got ({r}, {b})")
             groups.append((r, b))
         object.__setattr__(self, "groups", tuple(sorted(groups, reverse=True)))
         object.__setattr__(self, "value", float(self.value))
@@ -432,9 +439,9 @@ def _resolve_sizes(p: np.ndarray, k: int | None, b_max: int | None) -> tuple[int
     for name, value, limit, what in (("k", k, rows, "rows (reds"), ("b_max", b_max, cols, "columns (blues")):
         value = limit if value is None else _check_int(name, value)
         if value < 1:
-            raise ValueError(f"{name} must be at least 1, got {value}")
+            raise ArgumentError(f"{name} must be at least 1, got {value}")
         if value > limit:
-            raise ValueError(f"{name}={value} but the table only has {limit} {what} 1..{limit})")
+            raise ArgumentError(f"{name}={value} but the table only has {limit} {what} 1..{limit})")
         out.append(value)
     return out[0], out[1]
 
@@ -467,7 +474,7 @@ MAX_SLOTS = 2**23
 def _check_memory(reds: int, blues: int, top: int) -> None:
     slots = (reds + 1) * (blues + 1) * top
     if slots > MAX_SLOTS:
-        raise ValueError(
+        raise ArgumentError(
             f"top={top} for {reds} attackers and {blues} defenders needs {slots:,} DP slots, "
             f"more than the {MAX_SLOTS:,} allowed (about 1 GB); ask for fewer allocations"
         )
@@ -475,7 +482,7 @@ def _check_memory(reds: int, blues: int, top: int) -> None:
 
 def _check_int(name: str, value: Any) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise ValueError(f"{name} must be an integer, got {value!r}")
+        raise ArgumentError(f"{name} must be an integer, got {value!r}")
     return int(value)
 
 
@@ -514,7 +521,7 @@ def solve(
     p = check_table(p)
     reds, blues, top = _check_int("reds", reds), _check_int("blues", blues), _check_int("top", top)
     if top < 1:
-        raise ValueError(f"top must be at least 1, got {top}")
+        raise ArgumentError(f"top must be at least 1, got {top}")
     k, b_max = _resolve_sizes(p, k, b_max)
     _check_feasible(reds, blues, k, b_max, use_all)
     cap = min(blues, reds * b_max)  # more blues than this can never all be placed
@@ -599,7 +606,7 @@ def fewest_blues(
     """
     p = check_table(p)
     if isinstance(target_rate, bool) or not isinstance(target_rate, (int, float)) or not 0.0 <= target_rate <= 1.0:
-        raise ValueError(f"target_rate must be a number in [0, 1], got {target_rate!r}")
+        raise ArgumentError(f"target_rate must be a number in [0, 1], got {target_rate!r}")
     _, bm = _resolve_sizes(p, k, b_max)
     limit = _check_int("reds", reds) * bm if max_blues is None else _check_int("max_blues", max_blues)
     for b, best in value_curve(p, reds, range(1, limit + 1), k=k, b_max=b_max, use_all=use_all):
@@ -619,7 +626,7 @@ def validate(p: Any, allocation: Allocation | Sequence[tuple[int, int]]) -> floa
     rows, cols = p.shape
     groups = allocation.groups if isinstance(allocation, Allocation) else tuple(allocation)
     if not groups:
-        raise ValueError("an allocation needs at least one group")
+        raise ArgumentError("an allocation needs at least one group")
     value = 1.0
     for i, group in enumerate(groups, start=1):
         if (
@@ -627,10 +634,10 @@ def validate(p: Any, allocation: Allocation | Sequence[tuple[int, int]]) -> floa
             or len(group) != 2
             or not all(isinstance(x, (int, np.integer)) and not isinstance(x, bool) for x in group)
         ):
-            raise ValueError(f"group {i} is {group!r}, not a (reds, blues) pair of integers")
+            raise ArgumentError(f"group {i} is {group!r}, not a (reds, blues) pair of integers")
         r, b = int(group[0]), int(group[1])
         if not (1 <= r <= rows and 1 <= b <= cols):
-            raise ValueError(
+            raise ArgumentError(
                 f"group {i} ({r}R×{b}B) is outside the table, which covers "
                 f"1..{rows} reds and 1..{cols} blues"
             )

@@ -18,10 +18,12 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from hdsl.dsl.errors import UserError
+
 FORMAT = "hdsl-run/1"
 
 
-class StorageError(Exception):
+class StorageError(UserError):
     """A run directory or artifact that cannot be used as it is."""
 
 

@@ -7,10 +7,11 @@ from pathlib import Path
 
 import numpy as np
 
+from hdsl.dsl.errors import UserError
 from hdsl.runtime.chromosome import INT_GENE_SPAN, Chromosome
 
 
-class TeamError(ValueError):
+class TeamError(UserError, ValueError):
     """A team description that cannot be used."""
 
 

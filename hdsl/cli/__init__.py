@@ -1,7 +1,8 @@
 """The ``hdslc`` command line: the only place in hdsl that prints or picks an exit code.
 
-Exit codes: 0 clean, 1 diagnostics found, 2 usage / config / IO error,
-3 internal error (a bug in hdsl: please report it).
+Exit codes: 0 clean, 1 diagnostics found, 2 usage / config / IO error
+(any ``hdsl.UserError``), 3 internal error (a bug in hdsl: please report it);
+``exit_status`` is the one place that maps exceptions to them.
 """
 
 from __future__ import annotations
@@ -11,7 +12,8 @@ import sys
 import traceback
 from typing import Sequence
 
-from hdsl.cli._common import EXIT_INTERNAL, EXIT_USAGE, UsageError, Ui, COMMANDS
+from hdsl.cli._common import COMMANDS, EXIT_INTERNAL, EXIT_USAGE, Ui, UsageError
+from hdsl.dsl.errors import UserError
 
 EPILOG = """\
 examples:
@@ -62,16 +64,25 @@ def main(argv: Sequence[str] | None = None) -> int:
             return EXIT_USAGE
         ui = Ui(quiet=getattr(args, "quiet", False), json=getattr(args, "json", False))
         return int(args.func(args, ui))
-    except UsageError as exc:
-        ui.error(str(exc))
-        return EXIT_USAGE
-    except KeyboardInterrupt:
-        ui.error("interrupted")
-        return 130
-    except Exception:  # noqa: BLE001 - the one place a bug is turned into a report
-        ui.error("internal error: hdslc crashed. This is a bug in hdsl; please report it with the trace below.")
-        ui.error(traceback.format_exc())
-        return EXIT_INTERNAL
+    except (Exception, KeyboardInterrupt) as exc:  # noqa: BLE001 - the one place an exception becomes an exit code
+        code, text = exit_status(exc)
+        if text:
+            ui.error(text)
+        return code
+
+
+def exit_status(exc: BaseException) -> tuple[int, str]:
+    """The exit code and the message for an exception that reached ``main``: the one
+    place errors map to exit codes. A ``UserError`` (a bad file, setting or argument;
+    see ``hdsl.dsl.errors``) exits 2 with its message alone; a ``DiagnosticError``
+    is a user error too, its message the rendered diagnostics. An ``InternalError``
+    or any other exception is a bug: exit 3 with the traceback."""
+    if isinstance(exc, KeyboardInterrupt):
+        return 130, "interrupted"
+    if isinstance(exc, UserError):
+        return EXIT_USAGE, str(exc)
+    trace = "".join(traceback.format_exception(exc))
+    return EXIT_INTERNAL, ("internal error: hdslc crashed. This is a bug in hdsl; please report it with the trace below.\n" + trace)
 
 
 def entry() -> None:

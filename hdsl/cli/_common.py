@@ -8,6 +8,8 @@ import sys
 from dataclasses import dataclass, field
 from typing import Any
 
+from hdsl.dsl.errors import UserError
+
 EXIT_OK = 0
 EXIT_DIAGNOSTICS = 1
 EXIT_USAGE = 2
@@ -30,7 +32,7 @@ def COMMANDS():
     return mods
 
 
-class UsageError(Exception):
+class UsageError(UserError):
     """A bad argument, a missing file, a bad config: exit code 2."""
 
 

@@ -10,7 +10,9 @@ SET_HELP = "override one setting, TOML value syntax: --set ga.generations=4 --se
 
 
 def add_config_flags(p, default_out: str) -> None:
-    p.add_argument("--preset", choices=("quick", "paper"), default="quick", help="the settings to start from (default: quick)")
+    p.add_argument("--preset", choices=("quick", "grid", "paper"), default="quick",
+                   help="the settings to start from: quick (minutes), grid (the paper's whole Figure 5 grid, under an hour "
+                        "on a 2-core CPU), paper (the paper's budget; days on a CPU) (default: quick)")
     p.add_argument("--config", metavar="FILE", help="a TOML file merged over the preset")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE", help=SET_HELP)
     p.add_argument("--seed", type=int, help="the seed (overrides the config's)")
@@ -21,18 +23,11 @@ def add_config_flags(p, default_out: str) -> None:
 def load_config(args):
     """The run's settings; also asks JAX for one CPU device per core (runtime/devices.py)
     before anything has started JAX, so the evaluation uses every core."""
-    from hdsl.runtime.config import ConfigError
-    from hdsl.runtime.devices import DeviceConfigError, use_cpu_cores
+    from hdsl.runtime.devices import use_cpu_cores
     from hdsl.runtime.runconfig import load_run_config
 
-    try:
-        use_cpu_cores()
-    except DeviceConfigError as exc:
-        raise UsageError(str(exc)) from None
-    try:
-        return load_run_config(args.preset, args.config, args.overrides, args.seed)
-    except ConfigError as exc:
-        raise UsageError(str(exc)) from None
+    use_cpu_cores()  # DeviceConfigError, ConfigError: user errors, exit 2 (hdsl.cli.exit_status)
+    return load_run_config(args.preset, args.config, args.overrides, args.seed)
 
 
 def load_tables(cfg, extra_dirs=()):

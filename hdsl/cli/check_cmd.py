@@ -26,12 +26,11 @@ def add_parser(sub) -> None:
 
 
 def check_files(files: list[str]):
-    """(programs by file, diagnostics, sources) for a list of files."""
-    from hdsl.compiler.table import load_sources, read_files
+    """(programs, diagnostics, sources) for a list of files: the front end (dsl/frontend.py)."""
+    from hdsl.dsl.frontend import check_paths
 
-    items, diags = read_files(files)
-    programs, d = load_sources(items)
-    return programs, diags + d, dict(items)
+    front = check_paths(files)
+    return list(front.programs), list(front.diagnostics), dict(front.sources)
 
 
 def run(args, ui) -> int:

@@ -77,6 +77,7 @@ def _fmt(value: float) -> str:
 
 def run(args: argparse.Namespace, ui: Any) -> int:
     from hdsl.cli._common import EXIT_OK, EXIT_USAGE
+    from hdsl.dsl.errors import UserError
     from hdsl.runtime import dp
 
     def fail(message: str) -> int:
@@ -105,7 +106,7 @@ def run(args: argparse.Namespace, ui: Any) -> int:
         too_many = use_all and args.blues > args.reds * (args.b_max or p.shape[1])
         hint = "; --allow-idle leaves the extra defenders idle" if too_many else ""
         return fail(f"no allocation: {exc}{hint}")
-    except ValueError as exc:  # TableError, --k / --b-max beyond the table, a --top too big to hold
+    except UserError as exc:  # TableError, ArgumentError (--k / --b-max beyond the table, a --top too big); a bug exits 3
         return fail(str(exc))
 
     if ui.json:

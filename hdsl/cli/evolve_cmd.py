@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from hdsl.cli._common import EXIT_OK, EXIT_USAGE, UsageError, add_output_flags
+from hdsl.cli._common import EXIT_OK, UsageError, add_output_flags
 from hdsl.cli._run_common import add_config_flags, load_config, load_tables, parse_cells
 
 EXAMPLES = """\
@@ -37,16 +37,12 @@ def run(args, ui) -> int:
             raise UsageError(f"--cells {args.cells}: outside the configured grid {R0}-{R1}x{B0}-{B1} (set stage1.reds / stage1.blues)")
         only = [(r, b) for r in range(r0, r1 + 1) for b in range(b0, b1 + 1)]
     blue, red = load_tables(cfg, args.heuristics)
-    from hdsl.runtime.storage import StorageError, open_run, write_json
+    from hdsl.runtime.storage import open_run, write_json
 
-    out = Path(args.out)
-    try:
-        open_run(out, {"table": blue.hash, "attacker": red.hash, "stage1_config": cfg.digest("seed", "sim", "ga", "stage1")})
-        write_json(out / "config.json", cfg.to_dict())
-        result = _evolve(cfg, blue, red, out, ui, only)
-    except StorageError as exc:
-        ui.error(f"hdslc evolve: {exc}")
-        return EXIT_USAGE
+    out = Path(args.out)  # a StorageError exits 2 (hdsl.cli.exit_status)
+    open_run(out, {"table": blue.hash, "attacker": red.hash, "stage1_config": cfg.digest("seed", "sim", "ga", "stage1")})
+    write_json(out / "config.json", cfg.to_dict())
+    result = _evolve(cfg, blue, red, out, ui, only)
     summary = _summary(cfg, result)
     if ui.json:
         ui.emit_json(summary)

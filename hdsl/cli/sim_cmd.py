@@ -42,13 +42,9 @@ def run(args, ui) -> int:
     if args.random and (args.blues is None or not 1 <= args.blues <= 1000):
         raise UsageError("--random needs --blues N (1..1000)")
     from hdsl.cli._run_common import load_tables
-    from hdsl.runtime.config import ConfigError
     from hdsl.runtime.runconfig import load_run_config
 
-    try:
-        cfg = load_run_config(None, args.config, args.overrides)
-    except ConfigError as exc:
-        raise UsageError(str(exc)) from None
+    cfg = load_run_config(None, args.config, args.overrides)  # a ConfigError exits 2 (hdsl.cli.exit_status)
     blue, red = load_tables(cfg)
     import jax
 
@@ -57,22 +53,14 @@ def run(args, ui) -> int:
     from hdsl.runtime.sim import Tables
 
     n_wh = len(cfg.sim.warehouses)
-    try:
-        if args.team:
-            chrom = teams.parse_team(args.team, blue, args.reds, n_wh)
-        elif args.team_file:
-            chrom = teams.load_team_file(args.team_file, blue, args.reds, n_wh)
-        else:
-            chrom = random_chromosome(jax.random.key(args.seed + 7919), args.blues, args.reds, len(blue.names), blue.n_int, blue.n_float, n_wh)
-    except teams.TeamError as exc:
-        raise UsageError(str(exc)) from None
+    if args.team:  # a TeamError or StorageError below exits 2 (hdsl.cli.exit_status)
+        chrom = teams.parse_team(args.team, blue, args.reds, n_wh)
+    elif args.team_file:
+        chrom = teams.load_team_file(args.team_file, blue, args.reds, n_wh)
+    else:
+        chrom = random_chromosome(jax.random.key(args.seed + 7919), args.blues, args.reds, len(blue.names), blue.n_int, blue.n_float, n_wh)
     tr = render.record(jax.random.key(args.seed), chrom, Tables(blue, red), cfg.sim)
-    from hdsl.runtime.storage import StorageError
-
-    try:
-        paths = render.render_all(tr, Path(args.out), gif=not args.no_gif)
-    except StorageError as exc:
-        raise UsageError(str(exc)) from None
+    paths = render.render_all(tr, Path(args.out), gif=not args.no_gif)
     summary = {"win": tr.win, "cause": render.CAUSES.get(tr.cause, str(tr.cause)), "end_step": tr.end_step,
                "seconds": tr.end_step * tr.dt, "reds_destroyed": tr.reds_destroyed,
                "blues_lost": tr.blues_lost, "team": teams.describe(chrom, blue),

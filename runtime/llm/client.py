@@ -25,12 +25,14 @@ import urllib.request
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
+from hdsl.dsl.errors import InternalError, UserError
+
 DEFAULT_BASE_URL = "https://api.openai.com/v1"
 DEFAULT_TIMEOUT = 120.0
 MAX_RESPONSE_BYTES = 4_000_000
 
 
-class ChatError(Exception):
+class ChatError(UserError):
     """A request that failed for good (after any retries)."""
 
     def __init__(self, kind: str, message: str, status: int | None = None, attempts: int = 1):
@@ -43,7 +45,7 @@ class ChatError(Exception):
         return {"kind": self.kind, "message": str(self), "status": self.status, "attempts": self.attempts}
 
 
-class _Retryable(Exception):
+class _Retryable(InternalError):  # caught inside the client; escaping it is a bug
     def __init__(self, kind: str, message: str, status: int | None = None, retry_after: float | None = None):
         super().__init__(message)
         self.kind, self.status, self.retry_after = kind, status, retry_after

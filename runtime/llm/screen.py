@@ -25,12 +25,13 @@ from pathlib import Path
 from typing import Sequence
 
 from hdsl.dsl.diagnostics import render
+from hdsl.dsl.errors import InternalError
 
 MAX_CELL = 64
 SIMULATOR_FUNCTION = "hdsl.runtime.sim.evaluate_table_homogeneous"
 
 
-class SimulatorUnavailable(RuntimeError):
+class SimulatorUnavailable(InternalError, RuntimeError):
     """The simulator does not (yet) provide the screening entry point."""
 
 
@@ -85,11 +86,12 @@ def candidate_files(directory: Path) -> list[Path]:
 
 def build_screen_table(directory: Path, library: bool = True) -> ScreenBuild:
     """Check every candidate file, then compile shipped + good candidates into one table."""
-    from hdsl.compiler.table import HeuristicTable, load_sources, read_files
+    from hdsl.compiler.table import HeuristicTable
+    from hdsl.dsl.frontend import check_paths, check_sources, read_files
     from hdsl.heuristics import library_paths
 
-    shipped_items, _ = read_files(library_paths() if library else [])
-    shipped_progs, shipped_diags = load_sources(shipped_items)
+    shipped = check_paths(library_paths() if library else [])
+    shipped_progs, shipped_diags = shipped.programs, shipped.diagnostics
     if shipped_diags:  # pragma: no cover - the shipped library is tested to check
         return ScreenBuild(None, error="the shipped library does not check: " + shipped_diags[0].header())
     taken = {cp.name: cp.path for cp in shipped_progs}
@@ -100,7 +102,7 @@ def build_screen_table(directory: Path, library: bool = True) -> ScreenBuild:
         if io:
             statuses.append(FileStatus(str(path), "unreadable", detail=io[0].message))
             continue
-        progs, diags = load_sources(items)
+        progs, diags = check_sources(items)
         source = items[0][1]
         if diags:
             statuses.append(FileStatus(str(path), "rejected", detail=diags[0].message, rendered="\n".join(render(d, source) for d in diags)))

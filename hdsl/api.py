@@ -1,0 +1,409 @@
+"""The public Python API: ``import hdsl``.
+
+A small layer over the same code ``hdslc`` runs. ``import hdsl`` is cheap: the
+language front end, JAX and the simulator are imported by the first call that
+needs them. Every function raises only ``hdsl.UserError`` (bad input: the
+message says what and where) or, for a bug in hdsl, ``hdsl.InternalError`` or
+another exception.
+
+The pieces, in the order of a study::
+
+    lib = hdsl.load(["my.hdsl"])            # check: diagnostics are values
+    blue = hdsl.compile(["my.hdsl"], builtin=True)   # a HeuristicTable
+    team = hdsl.team("chase:0, my_heuristic:1", blue, reds=3)
+    res = hdsl.simulate(team, blue, episodes=200)    # win rate, outcomes
+    hdsl.render(team, blue, "out/")                 # PNGs (and a GIF) of one episode
+    cfg = hdsl.config("quick", overrides=["ga.generations=3"])
+    s1 = hdsl.evolve(cfg, "runs/s1", cells=[(2, 3)])  # Stage 1 on some cells
+    best = hdsl.allocate(s1["ptable"]["p"], reds=10, blues=13, top=3)  # Stage 2
+    results = hdsl.run(cfg, "runs/full")            # Stages 1-4 and the baselines
+
+``hdsl.prompt``, ``hdsl.ingest`` and ``hdsl.generate`` are the LLM tooling
+(docs/llm.md). docs/api.md is generated from these docstrings
+(``python -m hdsl.docs_api``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Callable, Iterable, Mapping, Sequence
+
+from hdsl.dsl.errors import HdslError, InternalError, UserError
+
+if TYPE_CHECKING:  # pragma: no cover - types only; the imports are deferred at run time
+    from hdsl.compiler.table import HeuristicTable
+    from hdsl.dsl.checker import CheckedProgram
+    from hdsl.dsl.diagnostics import Diagnostic
+    from hdsl.dsl.frontend import FrontEnd
+    from hdsl.runtime.chromosome import Chromosome
+    from hdsl.runtime.config import SimConfig
+    from hdsl.runtime.dp import Allocation
+    from hdsl.runtime.llm.generate import GenerateReport
+    from hdsl.runtime.llm.ingest import Outcome as IngestOutcome
+    from hdsl.runtime.render import Trace
+    from hdsl.runtime.runconfig import RunConfig
+    from hdsl.runtime.sim import Outcome
+
+PathLike = str | Path
+Progress = Callable[..., None]  # progress(event: str, **info)
+
+
+# ----------------------------------------------------------------- the language
+
+
+@dataclass(frozen=True)
+class Library:
+    """Checked ``.hdsl`` programs and every diagnostic found on the way.
+
+    ``programs`` are the programs that checked, in file then declaration order
+    (a file with an error contributes none); ``diagnostics`` are values, never
+    raised: call ``raise_for_errors()`` or ``compile()`` to turn them into a
+    ``DiagnosticError``."""
+
+    front: FrontEnd
+
+    @property
+    def programs(self) -> tuple[CheckedProgram, ...]:
+        return self.front.programs
+
+    @property
+    def diagnostics(self) -> tuple[Diagnostic, ...]:
+        return self.front.diagnostics
+
+    @property
+    def sources(self) -> Mapping[str, str]:
+        """The text of every file read, by path."""
+        return self.front.sources
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """The programs' names, in order."""
+        return tuple(cp.name for cp in self.programs)
+
+    @property
+    def ok(self) -> bool:
+        """True when there is no diagnostic."""
+        return self.front.ok
+
+    def report(self) -> str:
+        """The diagnostics rendered as ``hdslc check`` prints them, with its summary line."""
+        from hdsl.dsl.diagnostics import render, summary
+
+        lines = [render(d, self.sources.get(d.path)) for d in self.diagnostics]
+        return "\n".join(lines + [summary(list(self.diagnostics), self.front.n_files)])
+
+    def raise_for_errors(self) -> None:
+        """Raise ``DiagnosticError`` (a ``UserError``) with every diagnostic, if any."""
+        self.front.raise_for_errors()
+
+    def compile(self, kind: str = "heuristic") -> HeuristicTable:
+        """The programs of one kind (``"heuristic"`` or ``"attacker"``) compiled into a
+        ``HeuristicTable``. Raises ``DiagnosticError`` if anything failed to check."""
+        from hdsl.compiler.table import HeuristicTable
+        from hdsl.dsl.diagnostics import NO_SPAN, Diagnostic, DiagnosticError
+
+        self.raise_for_errors()
+        programs = [cp for cp in self.programs if cp.kind == kind]
+        if not programs:
+            where = next(iter(self.sources), "<no input>")
+            raise DiagnosticError([Diagnostic(where, NO_SPAN, f"no {kind} programs to compile", "empty")], dict(self.sources))
+        return HeuristicTable(programs)
+
+
+def _inputs(paths: PathLike | Iterable[PathLike], builtin: bool) -> list[str]:
+    if isinstance(paths, (str, Path)):
+        paths = [paths]
+    out: list[str] = []
+    if builtin:
+        from hdsl.heuristics import library_paths
+
+        out += [str(p) for p in library_paths()]
+    for p in paths:
+        path = Path(p)
+        out += sorted(str(x) for x in path.rglob("*.hdsl")) if path.is_dir() else [str(path)]
+    return out
+
+
+def load(paths: PathLike | Iterable[PathLike] = (), *, sources: Sequence[tuple[str, str]] = (), builtin: bool = False) -> Library:
+    """Read, parse and check ``.hdsl`` files (a directory means every ``.hdsl`` under
+    it) and/or ``(path, text)`` pairs; ``builtin=True`` puts the shipped library
+    first. Program names must be unique across all of them. Never raises for bad
+    input: look at ``Library.diagnostics``."""
+    from hdsl.dsl.frontend import check_paths
+
+    return Library(check_paths(_inputs(paths, builtin), sources))
+
+
+def check(text: str, path: str = "<string>") -> list[Diagnostic]:
+    """The diagnostics of one file's text ([] when it checks)."""
+    from hdsl.dsl.frontend import check_text
+
+    return check_text(text, path)[1]
+
+
+def compile(paths: PathLike | Iterable[PathLike] = (), *, sources: Sequence[tuple[str, str]] = (), builtin: bool = False,
+            kind: str = "heuristic") -> HeuristicTable:  # noqa: A001 - the API's verb
+    """Check and compile programs of one kind (``"heuristic"`` or ``"attacker"``) into
+    a ``HeuristicTable``, the object the simulator runs. ``builtin=True`` puts the
+    shipped library first; with no input at all, the shipped library (or, for
+    ``kind="attacker"``, the default attacker). Raises ``DiagnosticError`` (a
+    ``UserError``) with every diagnostic."""
+    if not builtin and not sources and not _inputs(paths, False):
+        if kind == "attacker":
+            return attacker()
+        builtin = True
+    return load(paths, sources=sources, builtin=builtin).compile(kind)
+
+
+def attacker(name_or_path: str = "sinusoid") -> HeuristicTable:
+    """The attacker table: a shipped attacker by name (``heuristics/attackers/``) or
+    an ``.hdsl`` file."""
+    from hdsl.heuristics import attacker_path
+
+    path = name_or_path if name_or_path.endswith(".hdsl") else str(attacker_path(name_or_path))
+    if not Path(path).is_file():
+        raise UserError(f"{name_or_path}: no such attacker (a shipped name like 'sinusoid', or an .hdsl file)")
+    return load([path]).compile("attacker")
+
+
+def source(table: HeuristicTable) -> str:
+    """The standalone Python module of a table (what ``hdslc compile -o`` writes): it
+    imports with jax alone."""
+    return table.source
+
+
+# ----------------------------------------------------------------- running
+
+
+def config(preset: str | None = "quick", path: PathLike | None = None, overrides: Sequence[str] = (),
+           seed: int | None = None) -> RunConfig:
+    """The run configuration: a preset (``"quick"``, ``"paper"`` or None for the
+    defaults), then a TOML file, then ``"KEY=VALUE"`` overrides in TOML syntax
+    (``"ga.generations=4"``), then the seed; validated once. Raises ``ConfigError``
+    naming the setting."""
+    from hdsl.runtime.runconfig import load_run_config
+
+    return load_run_config(preset, None if path is None else str(path), list(overrides), seed)
+
+
+def use_cpu_cores() -> int:
+    """Ask JAX for one CPU device per core (``HDSL_CPU_DEVICES`` to choose), as
+    ``hdslc run`` does; call it before anything starts JAX. Returns the count."""
+    from hdsl.runtime.devices import use_cpu_cores as _use
+
+    return _use()
+
+
+def _sim(sim: SimConfig | None) -> SimConfig:
+    from hdsl.runtime.config import SimConfig
+
+    return SimConfig() if sim is None else sim
+
+
+def team(spec: str | Mapping[str, Any], blue: HeuristicTable, reds: int, *, sim: SimConfig | None = None) -> Chromosome:
+    """A blue team facing ``reds`` attackers, from ``"heuristic[:warehouse], ..."``
+    (default parameters) or a mapping as in a ``hdslc sim --team-file`` JSON file
+    (``{"agents": [{"heuristic", "warehouse", "params", "squad"}], "groups": [...]}``).
+    Raises ``TeamError`` for an unknown heuristic, parameter or warehouse."""
+    from hdsl.runtime import teams
+
+    n_wh = _sim(sim).n_warehouses
+    if isinstance(spec, str):
+        return teams.parse_team(spec, blue, reds, n_wh)
+    return teams.from_json(dict(spec), blue, reds, n_wh)
+
+
+@dataclass(frozen=True)
+class Simulation:
+    """The results of one team over ``episodes`` episodes."""
+
+    win_rate: float
+    wins: int
+    episodes: int
+    outcomes: Outcome  # leaves (E,): win, steps, cause, reds_destroyed, blues_lost
+
+
+def simulate(team: Chromosome, blue: HeuristicTable, *, red: HeuristicTable | None = None, episodes: int = 100,
+             seed: int = 0, sim: SimConfig | None = None) -> Simulation:
+    """Run one team over ``episodes`` episodes (episode e has key fold_in(key(seed), e),
+    the same for every team: common random numbers). ``red`` defaults to the
+    shipped attacker, ``sim`` to the calibrated ``SimConfig()``."""
+    import jax
+    import numpy as np
+
+    from hdsl.runtime.sim import Tables, run_batch
+
+    if episodes < 1:
+        raise UserError(f"episodes must be at least 1, got {episodes}")
+    out = run_batch(jax.random.key(seed), team, episodes, Tables(blue, red or attacker()), _sim(sim))
+    wins = int(np.asarray(out.win).sum())
+    return Simulation(wins / episodes, wins, episodes, out)
+
+
+@dataclass(frozen=True)
+class Rendering:
+    """One recorded episode and the pictures drawn from it."""
+
+    trace: Trace
+    paths: tuple[Path, ...]
+
+
+def render(team: Chromosome, blue: HeuristicTable, out_dir: PathLike, *, red: HeuristicTable | None = None, seed: int = 0,
+           sim: SimConfig | None = None, gif: bool = True, stem: str = "episode") -> Rendering:
+    """Record one episode (key(seed)) and draw it into ``out_dir``: the launch and a
+    later moment as PNGs and, with ``gif``, an animation (what ``hdslc sim`` writes)."""
+    import jax
+
+    from hdsl.runtime import render as R
+    from hdsl.runtime.sim import Tables
+
+    tr = R.record(jax.random.key(seed), team, Tables(blue, red or attacker()), _sim(sim))
+    return Rendering(tr, tuple(R.render_all(tr, Path(out_dir), stem=stem, gif=gif)))
+
+
+def _tables(cfg: RunConfig, blue: HeuristicTable | None, red: HeuristicTable | None):
+    """The blue table (default: the shipped library) and the red one (default: the
+    configured ``sim.red_program``, a shipped attacker's name or an .hdsl file)."""
+    from hdsl.heuristics import DEFAULT_ATTACKER
+
+    blue = blue if blue is not None else compile()
+    red = red if red is not None else attacker(cfg.sim.red_program or DEFAULT_ATTACKER)
+    return blue, red
+
+
+def _open(cfg: RunConfig, out: Path, blue: HeuristicTable, red: HeuristicTable) -> None:
+    from hdsl.runtime.storage import open_run, write_json
+
+    open_run(out, {"table": blue.hash, "attacker": red.hash, "stage1_config": cfg.digest("seed", "sim", "ga", "stage1")})
+    write_json(out / "config.json", cfg.to_dict())
+
+
+def evolve(cfg: RunConfig, out: PathLike, *, blue: HeuristicTable | None = None, red: HeuristicTable | None = None,
+           cells: Sequence[tuple[int, int]] | None = None, progress: Progress | None = None) -> dict:
+    """Stage 1 (what ``hdslc evolve`` runs): the GA on every (reds, blues) cell of
+    ``cfg.stage1`` (or only ``cells``), resumable in the run directory ``out``.
+    Returns ``{"results": {(r, b): ...}, "ptable": {"p": ...}, "summary": ...}``;
+    ``progress(event, **info)`` sees "cell", "generation" and "cell_done" events.
+    ``blue`` defaults to the shipped library, ``red`` to the configured attacker."""
+    from hdsl.runtime.stage1 import run_stage1
+
+    blue, red = _tables(cfg, blue, red)
+    if cells is not None:
+        (r0, r1), (b0, b1) = cfg.stage1.reds, cfg.stage1.blues
+        bad = [c for c in cells if not (r0 <= c[0] <= r1 and b0 <= c[1] <= b1)]
+        if bad:
+            raise UserError(f"cell {bad[0]} is outside the configured grid {r0}-{r1} x {b0}-{b1} (stage1.reds, stage1.blues)")
+    out = Path(out)
+    _open(cfg, out, blue, red)
+    return run_stage1(cfg, blue, red, out, progress=progress, only_cells=list(cells) if cells is not None else None)
+
+
+def allocate(p: Any, reds: int, blues: int, *, k: int | None = None, b_max: int | None = None, top: int = 1,
+             use_all: bool = True) -> list[Allocation]:
+    """Stage 2 (what ``hdslc dp`` runs): the ``top`` best splits of ``reds``
+    attackers into groups of at most ``k``, each with its own defenders, maximising
+    the product of ``p[r-1][b-1]`` (a win-rate table, rows reds, columns blues).
+    ``use_all``: exactly ``blues`` defenders (else at most). Raises
+    ``InfeasibleError``, ``TableError`` or ``ArgumentError`` (all ``UserError``)."""
+    from hdsl.runtime import dp
+
+    return dp.solve(p, reds, blues, k=k, b_max=b_max, top=top, use_all=use_all)
+
+
+def load_ptable(path: PathLike) -> Any:
+    """A win-rate table from a JSON file or a run directory (``stage1/ptable.json``),
+    as ``hdslc dp --table`` reads it: an (R, B) array."""
+    from hdsl.runtime import dp
+
+    return dp.load_table(path)[0]
+
+
+def run(cfg: RunConfig, out: PathLike, *, blue: HeuristicTable | None = None, red: HeuristicTable | None = None,
+        progress: Progress | None = None) -> dict:
+    """The GA-DP pipeline (what ``hdslc run`` computes, without the HTML report):
+    Stage 1 (reused when finished in ``out``), then for every scenario of
+    ``cfg.pipeline`` Stages 2-4 and the baselines. Returns ``{(reds, ratio): result}``
+    with ``result["methods"][name]`` the held-out win rates of each method."""
+    from hdsl.runtime.pipeline import run_pipeline
+
+    blue, red = _tables(cfg, blue, red)
+    evolve(cfg, out, blue=blue, red=red, progress=progress)
+    return run_pipeline(cfg, blue, red, Path(out), progress=progress)
+
+
+# ----------------------------------------------------------------- checking the compiler
+
+
+def example_view(n: int = 4, m: int = 5, seed: int = 0):
+    """A random, well-formed ``TeamView`` of ``n`` defenders and ``m`` attackers:
+    the input a table's ``act`` takes, for experiments and tests."""
+    from hdsl.compiler.certify import example_view as _view
+
+    return _view(n, m, seed)
+
+
+def reference_act(table: HeuristicTable, view, hid, igenes, fgenes, key, ekey):
+    """What the NumPy reference interpreter (compiler/reference.py, sharing no code
+    with the lowering) says every agent of ``view`` does: ``(kinds (N,), vecs (N, 2))``,
+    to compare with ``table.act(key, ekey, view, hid, igenes, fgenes)``."""
+    from hdsl.compiler.reference import run_table
+
+    return run_table(table.programs, view, hid, igenes, fgenes, key, ekey)
+
+
+def certify(table: HeuristicTable) -> list:
+    """The branch-free certificate of every program and of the dispatch
+    (``hdslc compile --certify``): a list of ``Certificate`` with ``ok`` and the
+    primitives found."""
+    from hdsl.compiler.certify import certify as _certify
+
+    return _certify(table)
+
+
+# ----------------------------------------------------------------- the LLM tooling
+
+
+def prompt(task: str | None = None, n: int = 5) -> str:
+    """The self-contained prompt ``hdslc llm prompt`` prints: the scenario, the
+    language reference generated from the checker's own tables, examples, and the
+    task (``task`` adds to the standing instructions; ``n`` heuristics asked for)."""
+    from hdsl.runtime.llm.prompt import build_prompt
+
+    return build_prompt(task, n)
+
+
+def ingest(text: str, out_dir: PathLike | None = None, *, source: str = "<api>") -> list[IngestOutcome]:
+    """Extract every candidate from a model's response, check it, screen out
+    duplicates of the library and of ``out_dir``, and (with ``out_dir``) write
+    each accepted program there with a provenance header. Returns one outcome
+    per candidate: ``status`` accepted / rejected / duplicate / ignored."""
+    from hdsl.runtime.llm.ingest import Ingester, Provenance
+
+    ing = Ingester(None if out_dir is None else Path(out_dir), Provenance(source))
+    return ing.ingest_text(text, source)
+
+
+def generate(base_url: str, model: str, out_dir: PathLike, *, api_key: str | None = None, task: str | None = None,
+             n: int = 5, max_repairs: int = 2, timeout: float = 120.0) -> GenerateReport:
+    """Ask an OpenAI-compatible endpoint for heuristics, ingest the answer into
+    ``out_dir`` and send each rejected candidate back with its diagnostics, up to
+    ``max_repairs`` times (what ``hdslc llm generate`` does). Request failures
+    land in ``report.errors``; nothing the model writes is run as Python."""
+    from hdsl.runtime.llm.client import ChatClient, RetryPolicy
+    from hdsl.runtime.llm.generate import generate as _generate
+    from hdsl.runtime.llm.ingest import Ingester, Provenance
+
+    try:
+        client = ChatClient(base_url, model, api_key, timeout=timeout, retry=RetryPolicy(retries=1, base_delay=0.5))
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    ing = Ingester(Path(out_dir), Provenance(f"{base_url} conversation", model))
+    return _generate(client, ing, prompt(task, n), n=n, max_repairs=max_repairs, source=f"{base_url} conversation")
+
+
+__all__ = [
+    "HdslError", "InternalError", "Library", "Rendering", "Simulation", "UserError",
+    "allocate", "attacker", "certify", "check", "compile", "config", "evolve", "example_view", "generate", "ingest",
+    "load", "load_ptable", "prompt", "reference_act", "render", "run", "simulate", "source", "team", "use_cpu_cores",
+]
