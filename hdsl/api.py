@@ -65,10 +65,12 @@ class Library:
 
     @property
     def programs(self) -> tuple[CheckedProgram, ...]:
+        """The programs that checked, in file then declaration order."""
         return self.front.programs
 
     @property
     def diagnostics(self) -> tuple[Diagnostic, ...]:
+        """Every diagnostic (located: path, span, message, code), in file order."""
         return self.front.diagnostics
 
     @property
@@ -402,8 +404,10 @@ def generate(base_url: str, model: str, out_dir: PathLike, *, api_key: str | Non
     return _generate(client, ing, prompt(task, n), n=n, max_repairs=max_repairs, source=f"{base_url} conversation")
 
 
+# In the order of a study (docs/api.md follows it).
 __all__ = [
-    "HdslError", "InternalError", "Library", "Rendering", "Simulation", "UserError",
-    "allocate", "attacker", "certify", "check", "compile", "config", "evolve", "example_view", "generate", "ingest",
-    "load", "load_ptable", "prompt", "reference_act", "render", "run", "simulate", "source", "team", "use_cpu_cores",
+    "load", "check", "compile", "attacker", "source", "certify", "example_view", "reference_act",
+    "config", "use_cpu_cores", "team", "simulate", "render", "evolve", "allocate", "load_ptable", "run",
+    "prompt", "ingest", "generate",
+    "Library", "Simulation", "Rendering", "HdslError", "UserError", "InternalError",
 ]
