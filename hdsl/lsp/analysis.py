@@ -535,8 +535,8 @@ class Analysis:
         items.append(_item("it", "variable", "element: agent", "the member of the set, inside a per-element argument"))
         here = (line, col)
         for d in prog.decls:
-            if (d.keyword.line, d.keyword.col) >= here or (d.tok.line, d.tok.col) <= here <= (d.tok.line, d.tok.end):
-                continue
+            if (d.keyword.line, d.keyword.col) >= here or here <= (d.last.line, d.last.end):
+                continue  # declared below, or the declaration being written
             t = self.binding_type(prog, d.name)
             items.append(_item(d.name, "variable" if d.how != "param" else "property",
                                f"{d.how}: {t}" if t else d.how, f"```hdsl\n{d.text}\n```"))

@@ -33,7 +33,7 @@ from pygls.lsp.server import LanguageServer
 from hdsl import __version__
 from hdsl.lsp import analysis as A
 
-DEBOUNCE_S = 0.15
+DEBOUNCE_S = 0.1
 WORKER_STACK = 64 * 1024 * 1024  # the passes recurse (bounded by the parser's depth limit); give them room
 
 log = logging.getLogger("hdsl.lsp")
