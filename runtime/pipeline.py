@@ -1,42 +1,39 @@
 """Stages 2-4 and the baselines over a grid of large scenarios (R reds, B = round(R * ratio) blues).
 
-Per scenario (pipeline/R{R}_B{B}/):
+Per scenario (pipeline/R{R}_B{B}/), all described in docs/pipeline.md:
 
-- Stage 2: the exact DP over the current P(r, b) gives the best M allocations.
-- Stage 3 (round 0): for each allocation, sample a sub-chromosome per group
-  from the Stage 1 library of its cell, with probability proportional to the
-  member's current estimate; concatenate them (squad = group index, group
-  sizes = the allocation's reds) into a full chromosome; evaluate the
-  population in the full scenario (common random numbers).
-- Stage 4 (rounds 1..): attribute each full chromosome's result to every
-  sub-chromosome it used and refine each member's estimate
-      w_new = K/(n+K) * w_old + n/(n+K) * w_obs,
-  where n counts the full-scenario EPISODES played by chromosomes that used
-  the member this round and w_obs is the attributed win rate over them. The
-  attribution is `pipeline.attribution`: "share" (default) credits each of the
-  G groups with the full win rate to the power 1/G, so a member's estimate
-  stays a per-group win probability comparable with the Stage 1 table; "full"
-  credits the full win rate itself, as the paper states. The refined cell
-  value max_j w_j replaces P(r, b) for the next round's DP, and the refined
-  w are the next round's sampling weights. The fittest 20% of all distinct
-  chromosomes so far are carried into each round and re-evaluated on that
-  round's episodes (elitism across rounds). Stage 3 reports round 0's
-  population; Stage 4 the last round's.
-- Baselines: a random population (one squad holding all reds), and the Stage
-  1 GA run directly on the large scenario with the same number of simulated
-  episodes as Stages 3-4 used (rounds x population x episodes; Stage 1's own
-  episodes are shared by every scenario of the grid and reported apart).
+- Stage 2: the exact DP over Stage 1's held-out P(r, b) (stage1/ptable.json)
+  gives the best M allocations.
+- Stage 3 (round 0): for each allocation, a sub-chromosome per group sampled
+  from its cell's library with probability proportional to its estimate,
+  concatenated into a full chromosome (squad = group index, group sizes = the
+  allocation's reds) and evaluated in the full scenario (common random numbers).
+- Stage 4 (rounds 1..): every library member's estimate is refined from its
+  Stage 1 estimate w1 with all the full-scenario evidence it has so far:
+      w = K/(n+K) * w1 + n/(n+K) * w_obs,
+  n = its full-scenario episodes (or evaluations) over every round so far,
+  w_obs = the attributed win rate over them (`pipeline.refinement =
+  "accumulate"`, the paper). The refined w are the next round's sampling
+  weights; the fittest 20% of distinct chromosomes so far are carried into each
+  round and re-evaluated, so their evidence accumulates.
+- Baselines: a random population; the Stage 1 GA's own settings run directly on
+  the large scenario (the paper's baseline); and a GA with the episode budget of
+  Stages 3-4 (matched budget).
 
-Every reported win rate is re-evaluated on the same fresh held-out episodes
-(`pipeline.heldout_episodes`, one key per scenario) with a 95% Wilson interval:
-for each method, its top-10% by training win rate (mean) and its best.
+Selection is honest: each method's candidates are ranked on the episodes they
+were trained on (pooled over every round they played), its shortlist is
+re-evaluated on validation episodes shared by every method, and its best and
+top-10% are chosen on training + validation. Only then are they measured on the
+held-out episodes (one key per scenario, the same for every method), and the
+methods compared pairwise on those same episodes with paired bootstrap
+intervals on the difference.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import jax
@@ -46,15 +43,19 @@ import numpy as np
 from hdsl.runtime import dp, ga
 from hdsl.runtime.chromosome import Chromosome, random_population
 from hdsl.runtime.runconfig import GAConfig, RunConfig
-from hdsl.runtime.stage1 import (Evaluator, chromosome_from, evolve, take, wilson)
+from hdsl.runtime.stage1 import Evaluator, evolve, smoothed, take, wilson
 from hdsl.runtime.storage import StorageError, read_arrays, read_json, write_arrays, write_json
 
 ELITE_FRACTION = 0.2
+FIELDS = ("hid", "warehouse", "igenes", "fgenes", "squad", "group_sizes")
+METHODS = ("random", "ga", "ga_matched", "stage3", "stage4")
+# (a, b): the pairs of methods compared on the held-out episodes, a - b
+COMPARISONS = (("stage4", "stage3"), ("stage3", "ga"), ("ga", "random"), ("stage4", "ga"), ("stage3", "ga_matched"))
 
 
 @dataclass
 class Library:
-    """One cell's library: sub-chromosomes and their current estimates."""
+    """One cell's library: sub-chromosomes, their Stage 1 estimates and their full-scenario evidence."""
 
     reds: int
     blues: int
@@ -62,8 +63,20 @@ class Library:
     warehouse: np.ndarray  # (L, b)
     igenes: np.ndarray  # (L, b, n_int)
     fgenes: np.ndarray  # (L, b, n_float)
-    w: np.ndarray  # (L,) current estimate
-    n: np.ndarray  # (L,) episodes behind the estimate
+    prior: np.ndarray  # (L,) Stage 1 estimate w1: smoothed win rate on Stage 1's re-evaluation set
+    w: np.ndarray = field(default=None)  # (L,) current estimate (the sampling weight)
+    n: np.ndarray = field(default=None)  # (L,) full-scenario evidence behind w (pipeline.count units)
+    s: np.ndarray = field(default=None)  # (L,) credited wins in those units: w_obs = s / n
+
+    def __post_init__(self):
+        self.prior = np.asarray(self.prior, float)
+        self.w = self.prior.copy() if self.w is None else np.asarray(self.w, float)
+        self.n = np.zeros_like(self.prior) if self.n is None else np.asarray(self.n, float)
+        self.s = np.zeros_like(self.prior) if self.s is None else np.asarray(self.s, float)
+
+    def fresh(self) -> "Library":
+        """A copy with no full-scenario evidence (each scenario refines its own copy)."""
+        return Library(self.reds, self.blues, self.hid, self.warehouse, self.igenes, self.fgenes, self.prior.copy())
 
 
 def load_libraries(stage1_dir: Path, table_hash: str) -> dict[tuple[int, int], Library]:
@@ -76,36 +89,56 @@ def load_libraries(stage1_dir: Path, table_hash: str) -> dict[tuple[int, int], L
         if meta.get("table") != table_hash:
             raise StorageError(f"{f}: made with another heuristic table")
         r, b = int(meta["reds"]), int(meta["blues"])
-        wins, eps = arrays["wins"].astype(float), arrays["episodes"].astype(float)
         libs[(r, b)] = Library(r, b, arrays["lib_hid"], arrays["lib_warehouse"], arrays["lib_igenes"], arrays["lib_fgenes"],
-                               (wins + 1) / (eps + 2), eps)
+                               smoothed(arrays["wins"], arrays["episodes"]))
     return libs
 
 
-def cell_table(libs: dict, k: int, b_max: int) -> np.ndarray:
-    """P(r, b) from the libraries' current estimates (a cell with no library: 0)."""
+def load_ptable(stage1_dir: Path) -> np.ndarray:
+    """Stage 1's held-out P(r, b) (rows reds 1.., columns blues 1..; a cell not evolved: 0)."""
+    f = Path(stage1_dir) / "ptable.json"
+    table = read_json(f)
+    try:
+        p = np.asarray(table["p"], float)
+        n = np.asarray(table["episodes"], float)
+    except (KeyError, TypeError, ValueError):
+        raise StorageError(f"{f}: not a P(r, b) table") from None
+    if p.ndim != 2 or p.shape != n.shape:
+        raise StorageError(f"{f}: not a P(r, b) table")
+    return np.where(n > 0, p, 0.0)
+
+
+def cell_table(libs: dict, k: int, b_max: int, base: np.ndarray | None = None) -> np.ndarray:
+    """P(r, b) from the libraries' current estimates: each cell's best w. With
+    `base`, a cell none of whose members has full-scenario evidence keeps base's value."""
     p = np.zeros((k, b_max))
     for (r, b), lib in libs.items():
         if r <= k and b <= b_max:
-            p[r - 1, b - 1] = float(lib.w.max())
+            tried = lib.n > 0
+            if base is not None and not tried.any():
+                p[r - 1, b - 1] = base[r - 1, b - 1]
+            else:
+                p[r - 1, b - 1] = float(lib.w.max())
     return p
 
 
 # ---------------------------------------------------------------- Stage 3: assembly
 
 
-def assemble(rng: np.random.Generator, allocation: dp.Allocation, libs: dict, n_groups_max: int, mode: str):
+def assemble(rng: np.random.Generator, allocation: dp.Allocation, libs: dict, n_groups_max: int, mode: str,
+             fixed: dict[int, int] | None = None):
     """One full chromosome (as NumPy arrays) and the library members it used.
 
     mode "sub": a whole sub-chromosome per group, chosen with probability
     proportional to w; mode "gene": every agent gene of a group drawn from its
-    own independently chosen member (the paper's failing ablation)."""
+    own independently chosen member (the paper's failing ablation). `fixed`
+    maps a group index to the member it must use (mode "sub")."""
     hid, wh, ig, fg, squad, used = [], [], [], [], [], []
     for gi, (r, b) in enumerate(allocation.groups):
         lib = libs[(r, b)]
         prob = lib.w / lib.w.sum()
         if mode == "sub":
-            j = int(rng.choice(len(prob), p=prob))
+            j = fixed[gi] if fixed and gi in fixed else int(rng.choice(len(prob), p=prob))
             rows = [j] * b
             used.append((r, b, j))
         else:
@@ -123,70 +156,232 @@ def assemble(rng: np.random.Generator, allocation: dp.Allocation, libs: dict, n_
     return arrays, used
 
 
+def swap_one_group(rng: np.random.Generator, parent: "Candidate", libs: dict, n_groups_max: int):
+    """A copy of `parent` (mode "sub") with one group's sub-chromosome resampled from its cell's weights."""
+    groups = tuple((r, b) for r, b, _ in parent.used)
+    fixed = {gi: j for gi, (_, _, j) in enumerate(parent.used)}
+    gi = int(rng.integers(len(groups)))
+    del fixed[gi]
+    return assemble(rng, dp.Allocation(groups, 0.0), libs, n_groups_max, "sub", fixed)
+
+
 def stack_arrays(items: list[dict], n_reds: int) -> Chromosome:
-    return Chromosome(*(jnp.asarray(np.stack([it[f] for it in items])) for f in
-                        ("hid", "warehouse", "igenes", "fgenes", "squad", "group_sizes")), n_reds=n_reds)
+    return Chromosome(*(jnp.asarray(np.stack([it[f] for it in items])) for f in FIELDS), n_reds=n_reds)
 
 
-def _pad_groups(item: dict, g: int) -> dict:
-    sizes = item["group_sizes"]
-    if len(sizes) < g:
-        item = dict(item, group_sizes=np.concatenate([sizes, np.zeros(g - len(sizes), np.int32)]))
-    return item
+def signature(arrays: dict) -> bytes:
+    return b"".join(np.asarray(arrays[f]).tobytes() for f in FIELDS)
 
 
 # ---------------------------------------------------------------- Stage 4: refinement
 
 
 def refine(libs: dict, used_per_chrom: list[list[tuple[int, int, int]]], n_groups: list[int], wins: np.ndarray,
-           episodes: int, prior_k: float, attribution: str) -> dict:
-    """Fold one round's results into the library estimates (in place).
+           episodes: int, prior_k: float, attribution: str, refinement: str = "accumulate", count: str = "episodes") -> dict:
+    """Fold one round's results into the library estimates (in place); returns the evidence credited per member.
 
-    Each chromosome's `episodes` count toward every member it used (n), with the
-    credit its attribution gives; returns the episodes credited per member."""
+    Every evaluated chromosome counts toward every member it used: with
+    count "episodes" each of its episodes is one unit of n, with "evaluations"
+    the evaluation is one unit. The credit of a unit is the chromosome's win rate
+    ("full") or its G-th root ("share", a per-group probability).
+
+    refinement "accumulate" (the paper): n and the credit sum accumulate over
+    every round, and w = K/(n+K) * w1 + n/(n+K) * (credit / n) with w1 the Stage 1
+    estimate, so the prior enters once. "per_round": this round's evidence alone,
+    shrunk toward the previous estimate, w = K/(n_r+K) * w + n_r/(n_r+K) * w_obs_r."""
     acc: dict[tuple[int, int, int], list[float]] = {}
+    unit = float(episodes) if count == "episodes" else 1.0
     for used, g, w in zip(used_per_chrom, n_groups, wins):
         rate = float(w) / episodes
         credit = rate ** (1.0 / max(1, g)) if attribution == "share" else rate
         for member in set(used):
             a = acc.setdefault(member, [0.0, 0.0])
-            a[0] += credit * episodes
-            a[1] += episodes
+            a[0] += credit * unit
+            a[1] += unit
     for (r, b, j), (credit_sum, n) in acc.items():
         lib = libs[(r, b)]
-        w_obs = credit_sum / n
-        lib.w[j] = prior_k / (n + prior_k) * lib.w[j] + n / (n + prior_k) * w_obs
-        lib.n[j] += n
+        if refinement == "accumulate":
+            lib.n[j] += n
+            lib.s[j] += credit_sum
+            lib.w[j] = prior_k / (lib.n[j] + prior_k) * lib.prior[j] + lib.n[j] / (lib.n[j] + prior_k) * (lib.s[j] / lib.n[j])
+        else:
+            lib.w[j] = prior_k / (n + prior_k) * lib.w[j] + n / (n + prior_k) * (credit_sum / n)
+            lib.n[j] += n
+            lib.s[j] += credit_sum
     return {f"{r}x{b}#{j}": v[1] for (r, b, j), v in acc.items()}
 
 
-# ---------------------------------------------------------------- one scenario
+# ---------------------------------------------------------------- candidates, selection, held-out statistics
+
+
+@dataclass
+class Candidate:
+    """A distinct full chromosome and the training evidence it has: over every
+    round it played (wins, episodes) and in round 0 alone (Stage 3's view)."""
+
+    arrays: dict
+    used: list
+    wins: int = 0
+    episodes: int = 0
+    first_round: int = 0
+    wins0: int = 0
+    episodes0: int = 0
 
 
 def scenario_blues(reds: int, ratio: float) -> int:
     return int(round(reds * ratio))
 
 
-def _top_idx(rates: np.ndarray) -> np.ndarray:
-    n_top = max(1, math.ceil(0.1 * len(rates)))
-    return np.argsort(-rates, kind="stable")[:n_top]
+def n_top(population: int) -> int:
+    """The size of a method's "top 10%": a tenth of its per-generation population."""
+    return max(1, math.ceil(0.1 * population))
 
 
-def heldout(evaluator: Evaluator, key, pop: Chromosome, train_rates: np.ndarray, n_eps: int) -> dict:
-    """Top-10% (by training rate) and best, re-evaluated on the held-out episodes."""
-    idx = _top_idx(train_rates)
-    wins = evaluator.wins(key, take(pop, jnp.asarray(idx)), n_eps)
-    rates = wins / n_eps
-    lo, hi = wilson(wins[0], n_eps)
-    top_wins = float(wins.sum())
-    tlo, thi = wilson(top_wins, n_eps * len(idx))
-    return {"best": float(rates[0]), "best_ci95": [lo, hi], "best_wins": int(wins[0]),
-            "top10_mean": float(rates.mean()), "top10_ci95": [tlo, thi], "episodes": n_eps, "n_top": int(len(idx)),
-            "best_heuristics": [int(h) for h in np.asarray(pop.hid[int(idx[0])])]}
+def shortlist_size(top: int) -> int:
+    return 2 * top + 2
 
 
-def run_scenario(cfg: RunConfig, table, evaluator: Evaluator, libs_stage1: dict, reds: int, blues: int,
-                 out: Path, progress=None) -> dict:
+VALIDATION_PASSES = 3
+
+
+def shrunk_rates(wins, episodes) -> np.ndarray:
+    """Empirical-Bayes win rates: each candidate's wins shrunk toward the candidates' mean
+    rate m with a Beta(kappa m, kappa (1 - m)) prior, kappa fitted by moments (the spread of
+    the true rates = the observed spread less the binomial noise). A candidate seen on few
+    episodes is pulled toward m more than one seen on many, so ranking by it does not
+    favour lucky newcomers over long-tested teams; with equal episodes it ranks as the raw rate."""
+    wins, episodes = np.asarray(wins, float), np.asarray(episodes, float)
+    rates = (wins + 0.5) / (episodes + 1.0)
+    m = float(np.clip(wins.sum() / max(episodes.sum(), 1.0), 1e-3, 1 - 1e-3))
+    noise = float(np.mean(rates * (1 - rates) / np.maximum(episodes, 1.0)))
+    spread = float(np.var(rates)) - noise
+    kappa = m * (1 - m) / spread - 1.0 if spread > 1e-9 else 1e6
+    kappa = float(np.clip(kappa, 1.0, 1e6))
+    return (wins + kappa * m) / (episodes + kappa)
+
+
+def select(evaluator: Evaluator, key, pop: Chromosome, wins: np.ndarray, episodes: np.ndarray, top: int,
+           val_episodes: int) -> tuple[np.ndarray, dict]:
+    """Choose a method's best and top `top` on training and validation episodes (never the held-out ones).
+
+    The shortlist (the 2*top+2 best by empirical-Bayes training rate) is raced on
+    validation episodes shared by every method: pass t (t = 0, 1, 2) plays
+    `val_episodes` episodes of fold_in(key, t) with the leading half of the
+    survivors (all of the shortlist, then ceil(1/2), then ceil(1/4), at least
+    `top` and 2), re-ranked after each pass on training + validation. Returns
+    indices into `pop`, best first, and what the selection saw."""
+    wins, episodes = np.asarray(wins, float), np.asarray(episodes, float)
+    order = np.argsort(-shrunk_rates(wins, episodes), kind="stable")
+    short = order[: shortlist_size(top)]
+    w, e = wins[short].copy(), episodes[short].copy()
+    alive = np.arange(len(short))
+    spent = 0
+    for t in range(VALIDATION_PASSES):
+        v = evaluator.wins(jax.random.fold_in(key, t), take(pop, jnp.asarray(short[alive])), val_episodes)
+        w[alive] += v
+        e[alive] += val_episodes
+        spent += len(alive) * val_episodes
+        est = shrunk_rates(w, e)
+        alive = alive[np.argsort(-est[alive], kind="stable")]
+        alive = alive[: max(top, 2, math.ceil(len(short) / 2 ** (t + 1)))]
+    est = shrunk_rates(w, e)
+    ranked = np.argsort(-est, kind="stable")
+    survivors = set(alive.tolist())
+    ranked = np.array(alive.tolist() + [int(i) for i in ranked if int(i) not in survivors], np.int64)
+    final = short[ranked][:top]
+    info = {"shortlist": int(len(short)), "validation_episodes": int(spent), "candidates": int(len(wins)),
+            "chosen_estimate": float(est[ranked[0]]), "chosen_episodes": int(e[ranked[0]])}
+    return final, info
+
+
+def validation_budget(top: int, val_episodes: int) -> int:
+    """Validation episodes select() spends on a shortlist (when the method has that many candidates)."""
+    n, spent = shortlist_size(top), 0
+    alive = n
+    for t in range(VALIDATION_PASSES):
+        spent += alive * val_episodes
+        alive = max(top, 2, math.ceil(n / 2 ** (t + 1)))
+    return spent
+
+
+def heldout(evaluator: Evaluator, key, pop: Chromosome, chosen: np.ndarray, n_eps: int) -> tuple[dict, np.ndarray]:
+    """The chosen chromosomes (best first) on the held-out episodes: statistics and the (top, n) outcomes."""
+    out = evaluator.outcomes(key, take(pop, jnp.asarray(chosen)), n_eps)
+    wins = out.sum(axis=1)
+    lo, hi = wilson(float(wins[0]), n_eps)
+    tlo, thi = wilson(float(wins.sum()), n_eps * len(chosen))
+    stats = {"best": float(wins[0] / n_eps), "best_ci95": [lo, hi], "best_wins": int(wins[0]),
+             "top10_mean": float(wins.mean() / n_eps), "top10_ci95": [tlo, thi], "episodes": n_eps, "n_top": int(len(chosen)),
+             "best_heuristics": [int(h) for h in np.asarray(pop.hid[int(chosen[0])])],
+             "top_heuristics": [[int(h) for h in np.asarray(pop.hid[int(i)])] for i in chosen]}
+    return stats, out
+
+
+def paired_interval(a: np.ndarray, b: np.ndarray, resamples: int, seed: int) -> dict:
+    """Mean of a - b over paired episodes, with a 95% paired bootstrap interval (resampling episodes)."""
+    d = np.asarray(a, float) - np.asarray(b, float)
+    rng = np.random.default_rng(seed)
+    means = np.empty(resamples)
+    for s0 in range(0, resamples, 250):  # bounded memory
+        idx = rng.integers(0, len(d), (min(250, resamples - s0), len(d)))
+        means[s0 : s0 + len(idx)] = d[idx].mean(axis=1)
+    lo, hi = np.quantile(means, [0.025, 0.975])
+    verdict = ">" if lo > 0 else "<" if hi < 0 else "≈"
+    return {"diff": float(d.mean()), "ci95": [float(lo), float(hi)], "verdict": verdict}
+
+
+def compare(outcomes: dict[str, np.ndarray], resamples: int, seed: int) -> dict:
+    """Every pair of COMPARISONS on the same held-out episodes, for the best and the top-10% mean."""
+    res = {}
+    for i, (a, b) in enumerate(COMPARISONS):
+        if a in outcomes and b in outcomes:
+            res[f"{a}-{b}"] = {
+                "best": paired_interval(outcomes[a][0], outcomes[b][0], resamples, seed * 1000 + 2 * i),
+                "top10": paired_interval(outcomes[a].mean(axis=0), outcomes[b].mean(axis=0), resamples, seed * 1000 + 2 * i + 1)}
+    return res
+
+
+def ordering_holds(comparisons: dict) -> bool:
+    """Stage 4 >= Stage 3 > GA baseline >= random, on both statistics: '>=' means
+    the interval on the difference does not lie below 0, '>' that it lies above 0."""
+    ok = True
+    for stat in ("best", "top10"):
+        ok &= comparisons["stage4-stage3"][stat]["verdict"] != "<"
+        ok &= comparisons["stage3-ga"][stat]["verdict"] == ">"
+        ok &= comparisons["ga-random"][stat]["verdict"] != "<"
+    return bool(ok)
+
+
+# ---------------------------------------------------------------- budgets
+
+
+def stage1_episodes(cfg: RunConfig) -> int:
+    """Simulated episodes of the whole Stage 1 (every cell): the GA, the library
+    re-evaluation, the held-out P(r, b) and the Figure 3 statistics."""
+    (r0, r1), (b0, b1) = cfg.stage1.reds, cfg.stage1.blues
+    cells = (r1 - r0 + 1) * (b1 - b0 + 1)
+    g, s = cfg.ga, cfg.stage1
+    stats = 2 * n_top(g.population) * s.reeval_episodes
+    return cells * (g.population * g.generations * g.episodes + s.library * s.reeval_episodes + s.table_episodes + stats)
+
+
+def matched_generations(cfg: RunConfig) -> int:
+    pc = cfg.pipeline
+    return max(1, (pc.rounds * pc.population * pc.episodes) // (pc.baseline_population * pc.episodes))
+
+
+# ---------------------------------------------------------------- one scenario
+
+
+def _scenario_keys(seed: int, reds: int, blues: int):
+    base = jax.random.fold_in(jax.random.fold_in(jax.random.key(seed), 1_000_000 + reds), blues)
+    k_rounds, k_heldout, k_random, k_flat, k_val, k_ga = jax.random.split(base, 6)
+    return {"rounds": k_rounds, "heldout": k_heldout, "random": k_random, "matched": k_flat, "validation": k_val, "ga": k_ga}
+
+
+def run_scenario(cfg: RunConfig, table, evaluator: Evaluator, libs_stage1: dict, p_heldout: np.ndarray, reds: int,
+                 blues: int, out: Path, progress=None, baselines: bool = True) -> dict:
+    """Stages 2-4 and (with `baselines`) the baselines on one scenario, resumable; the result dict."""
     pc = cfg.pipeline
     done = out / "result.json"
     digest = cfg.digest()
@@ -194,126 +389,165 @@ def run_scenario(cfg: RunConfig, table, evaluator: Evaluator, libs_stage1: dict,
         res = read_json(done)
         if isinstance(res, dict) and res.get("config") == digest:
             return res
-        raise StorageError(f"{done}: made with another config")
-    base = jax.random.fold_in(jax.random.fold_in(jax.random.key(cfg.seed), 1_000_000 + reds), blues)
-    k_rounds, k_heldout, k_random, k_flat = jax.random.split(base, 4)
-    libs = {c: Library(**{**lib.__dict__, "w": lib.w.copy(), "n": lib.n.copy()}) for c, lib in libs_stage1.items()}
+        raise StorageError(f"{done}: made with another config; delete it or use another --out")
+    keys = _scenario_keys(cfg.seed, reds, blues)
+    libs = {c: lib.fresh() for c, lib in libs_stage1.items()}
     k_max = min(pc.k, max(r for r, _ in libs))
     b_max = max(b for _, b in libs)
+    p_dp = np.zeros((k_max, b_max))
+    rows, cols = min(k_max, p_heldout.shape[0]), min(b_max, p_heldout.shape[1])
+    p_dp[:rows, :cols] = p_heldout[:rows, :cols]
+    p_dp *= np.array([[float((r, b) in libs) for b in range(1, b_max + 1)] for r in range(1, k_max + 1)])
     n_groups_max = reds  # the most groups any allocation can have
-    rounds_log = []
-    pool: list[dict] = []  # every evaluated chromosome: arrays, used, training rate
-    round_ckpt = out / "rounds.npz"
     t0 = time.perf_counter()
-    start = 0
-    if round_ckpt.exists():
-        arrays, meta = read_arrays(round_ckpt)
-        if meta.get("config") != digest:
-            raise StorageError(f"{round_ckpt}: made with another config")
-        start = int(meta["rounds_done"])
-        rounds_log = meta["log"]
-        for key, vals in meta["estimates"].items():
-            r, b = (int(x) for x in key.split("x"))
-            libs[(r, b)].w[:] = np.asarray(vals["w"])
-            libs[(r, b)].n[:] = np.asarray(vals["n"])
-        n = arrays["hid"].shape[0] if "hid" in arrays else 0
-        pool = [{"arrays": {f: arrays[f][i] for f in ("hid", "warehouse", "igenes", "fgenes", "squad", "group_sizes")},
-                 "used": [tuple(u) for u in meta["used"][i]], "rate": float(arrays["rate"][i]), "round": int(arrays["round"][i])}
-                for i in range(n)]
-    for rnd in range(start, pc.rounds):
+    state = _load_rounds(out / "rounds.npz", digest, libs)
+    pool: dict[bytes, Candidate] = state["pool"]
+    rounds_log = state["log"]
+    allocs0 = dp.solve(p_dp, reds, blues, k=k_max, b_max=b_max, top=pc.allocations)
+    for rnd in range(state["rounds_done"], pc.rounds):
         rng = np.random.default_rng([cfg.seed, reds, blues, rnd])
-        p = cell_table(libs, k_max, b_max)
-        allocs = dp.solve(p, reds, blues, k=k_max, b_max=b_max, top=pc.allocations)
+        if rnd > 0 and pc.dp_input == "refined":
+            allocs = dp.solve(cell_table(libs, k_max, b_max, base=p_dp), reds, blues, k=k_max, b_max=b_max, top=pc.allocations)
+        else:
+            allocs = allocs0
         n_elite = int(ELITE_FRACTION * pc.population) if rnd > 0 else 0
-        elites = _distinct(sorted(pool, key=lambda c: -c["rate"]))[:n_elite]
-        fresh = []
-        for i in range(pc.population - len(elites)):
-            arrays, used = assemble(rng, allocs[i % len(allocs)], libs, n_groups_max, pc.sampling)
-            fresh.append({"arrays": arrays, "used": used})
-        members = [{"arrays": e["arrays"], "used": e["used"]} for e in elites] + fresh  # elites are re-evaluated
-        pop = stack_arrays([_pad_groups(m["arrays"], n_groups_max) for m in members], reds)
-        wins = evaluator.wins(jax.random.fold_in(k_rounds, rnd), pop, pc.episodes)
+        cands = list(pool.values())
+        est = shrunk_rates([c.wins for c in cands], [c.episodes for c in cands]) if cands else []
+        elites = [cands[i] for i in np.argsort(-np.asarray(est), kind="stable")[:n_elite]]
+        members = [(e.arrays, e.used) for e in elites]  # elites are re-evaluated
+        n_fresh = pc.population - len(elites)
+        n_swap = n_fresh // 2 if (rnd > 0 and pc.proposal == "swap" and pc.sampling == "sub" and elites) else 0
+        for i in range(n_swap):
+            members.append(swap_one_group(rng, elites[i % len(elites)], libs, n_groups_max))
+        for i in range(n_fresh - n_swap):
+            members.append(assemble(rng, allocs[i % len(allocs)], libs, n_groups_max, pc.sampling))
+        pop = stack_arrays([m[0] for m in members], reds)
+        wins = evaluator.wins(jax.random.fold_in(keys["rounds"], rnd), pop, pc.episodes)
         rates = wins / pc.episodes
-        n_groups = [int(np.sum(np.asarray(m["arrays"]["group_sizes"]) > 0)) for m in members]
-        updates = refine(libs, [m["used"] for m in members], n_groups, wins, pc.episodes, pc.prior_k, pc.attribution)
-        for m, r_ in zip(members, rates):
-            m["rate"] = float(r_)
-            m["round"] = rnd
-        pool.extend(members)
+        n_groups = [int(np.sum(np.asarray(a["group_sizes"]) > 0)) for a, _ in members]
+        updates = refine(libs, [u for _, u in members], n_groups, wins, pc.episodes, pc.prior_k, pc.attribution,
+                         pc.refinement, pc.count)
+        for (arrays, used), w in zip(members, wins):
+            c = pool.setdefault(signature(arrays), Candidate(arrays, used, first_round=rnd))
+            c.wins += int(w)
+            c.episodes += pc.episodes
+            if rnd == 0:
+                c.wins0 += int(w)
+                c.episodes0 += pc.episodes
         rounds_log.append({
-            "round": rnd, "best": float(rates.max()), "top10": float(rates[_top_idx(rates)].mean()),
+            "round": rnd, "best": float(rates.max()), "top10": float(np.sort(rates)[::-1][: n_top(len(rates))].mean()),
             "mean": float(rates.mean()), "episodes": (rnd + 1) * pc.population * pc.episodes,
             "allocations": [{"value": a.value, "groups": [list(g) for g in a.groups]} for a in allocs],
-            "updated_members": len(updates),
+            "updated_members": len(updates), "swaps": n_swap, "distinct_so_far": len(pool),
         })
-        _save_rounds(round_ckpt, pool, libs, rounds_log, rnd + 1, digest)
+        _save_rounds(out / "rounds.npz", pool, libs, rounds_log, rnd + 1, digest)
         if progress:
             progress("round", reds=reds, blues=blues, round=rnd, rounds=pc.rounds, best=float(rates.max()))
-    # Stage 3 = round 0's population; Stage 4 = the last round's (its elites re-evaluated on that round's episodes)
-    by_round = lambda r: [c for c in pool if c["round"] == r]  # noqa: E731
-    results = {}
-    for name, members in (("stage3", by_round(0)), ("stage4", by_round(pc.rounds - 1))):
-        uniq = _distinct(sorted(members, key=lambda c: -c["rate"]))
-        pop = stack_arrays([_pad_groups(m["arrays"], n_groups_max) for m in uniq], reds)
-        results[name] = heldout(evaluator, k_heldout, pop, np.array([m["rate"] for m in uniq]), pc.heldout_episodes)
-        results[name]["top_heuristics"] = [[int(h) for h in uniq[i]["arrays"]["hid"]] for i in _top_idx(np.array([m["rate"] for m in uniq]))]
-    budget = pc.rounds * pc.population * pc.episodes
-    results["random"], results["flat_ga"], flat_curve = _baselines(cfg, table, evaluator, reds, blues, out, k_random, k_flat, k_heldout, budget)
+    if progress:
+        progress("baselines", reds=reds, blues=blues)
+    populations = _baselines(cfg, table, evaluator, reds, blues, out, keys) if baselines else {"curves": {}}
+    cands = list(pool.values())
+    s3 = [c for c in cands if c.first_round == 0]
+    populations["stage3"] = (stack_arrays([c.arrays for c in s3], reds), np.array([c.wins0 for c in s3]),
+                             np.array([c.episodes0 for c in s3]), pc.population)
+    populations["stage4"] = (stack_arrays([c.arrays for c in cands], reds), np.array([c.wins for c in cands]),
+                             np.array([c.episodes for c in cands]), pc.population)
+    results, outcomes, chosen = {}, {}, {}
+    methods = [m for m in METHODS if m in populations]
+    for name in methods:
+        pop, w, e, size = populations[name]
+        top = n_top(size)
+        idx, sel = select(evaluator, keys["validation"], pop, w, e, top, pc.validation_episodes)
+        results[name], outcomes[name] = heldout(evaluator, keys["heldout"], pop, idx, pc.heldout_episodes)
+        results[name]["selection"] = sel
+        chosen[name] = (pop, idx)
+    budget = _budgets(cfg, populations)
+    for name in methods:
+        results[name]["budget_episodes"] = budget[name]
+    comparisons = compare(outcomes, pc.bootstrap, cfg.seed)
     res = {
         "reds": reds, "blues": blues, "config": digest, "budget_episodes": budget,
-        "rounds": rounds_log, "flat_ga_curve": flat_curve, "methods": results,
-        "estimates": {f"{r}x{b}": {"w": lib.w.round(4).tolist()} for (r, b), lib in libs.items()},
+        "rounds": rounds_log, "ga_curve": populations["curves"].get("ga", []),
+        "flat_ga_curve": populations["curves"].get("ga_matched", []),
+        "methods": results, "comparisons": comparisons, "ordering_holds": ordering_holds(comparisons) if baselines else None,
+        "estimates": {f"{r}x{b}": {"w": lib.w.round(4).tolist(), "n": lib.n.tolist()} for (r, b), lib in libs.items()},
         "seconds": time.perf_counter() - t0,
     }
-    best = max(pool, key=lambda c: c["rate"])
-    write_arrays(out / "best.npz", {k: v[None] for k, v in _pad_groups(best["arrays"], n_groups_max).items()},
-                 {"reds": reds, "blues": blues, "rate": best["rate"], "config": digest})
+    pop, idx = chosen["stage4"]
+    best = {f: np.asarray(getattr(pop, f))[int(idx[0])][None] for f in FIELDS}
+    write_arrays(out / "best.npz", best, {"reds": reds, "blues": blues, "heldout_rate": results["stage4"]["best"], "config": digest})
     write_json(done, res)
     return res
 
 
-def _distinct(members: list[dict]) -> list[dict]:
-    """The first of each identical team, in order."""
-    seen, out = set(), []
-    for m in members:
-        sig = b"".join(np.asarray(m["arrays"][f]).tobytes() for f in ("hid", "warehouse", "igenes", "fgenes", "squad", "group_sizes"))
-        if sig not in seen:
-            seen.add(sig)
-            out.append(m)
-    return out
+def _budgets(cfg: RunConfig, populations: dict) -> dict:
+    """Simulated episodes each method spent on this scenario (Stage 1's are counted once for the grid)."""
+    pc, g = cfg.pipeline, cfg.ga
+    val = lambda size: validation_budget(n_top(size), pc.validation_episodes)  # noqa: E731
+    return {
+        "random": pc.baseline_population * pc.episodes + val(pc.baseline_population),
+        "ga": g.population * g.generations * g.episodes + val(g.population),
+        "ga_matched": pc.baseline_population * matched_generations(cfg) * pc.episodes + val(pc.baseline_population),
+        "stage3": pc.population * pc.episodes + val(pc.population),
+        "stage4": pc.rounds * pc.population * pc.episodes + val(pc.population),
+    }
 
 
-def _save_rounds(path, pool, libs, log, rounds_done, digest):
-    fields = ("hid", "warehouse", "igenes", "fgenes", "squad", "group_sizes")
-    arrays = {f: np.stack([c["arrays"][f] for c in pool]) for f in fields}
-    arrays["rate"] = np.array([c["rate"] for c in pool])
-    arrays["round"] = np.array([c["round"] for c in pool])
-    meta = {"config": digest, "rounds_done": rounds_done, "log": log,
-            "used": [[list(u) for u in c["used"]] for c in pool],
-            "estimates": {f"{r}x{b}": {"w": lib.w.tolist(), "n": lib.n.tolist()} for (r, b), lib in libs.items()}}
+def _load_rounds(path: Path, digest: str, libs: dict) -> dict:
+    if not path.exists():
+        return {"pool": {}, "log": [], "rounds_done": 0}
+    arrays, meta = read_arrays(path)
+    if meta.get("config") != digest:
+        raise StorageError(f"{path}: made with another config; delete it or use another --out")
+    try:
+        for key, vals in meta["estimates"].items():
+            r, b = (int(x) for x in key.split("x"))
+            for f in ("w", "n", "s"):
+                getattr(libs[(r, b)], f)[:] = np.asarray(vals[f], float)
+        pool = {}
+        for i in range(arrays["hid"].shape[0] if "hid" in arrays else 0):
+            a = {f: arrays[f][i] for f in FIELDS}
+            pool[signature(a)] = Candidate(a, [tuple(u) for u in meta["used"][i]], int(arrays["wins"][i]),
+                                           int(arrays["episodes"][i]), int(arrays["first_round"][i]),
+                                           int(arrays["wins0"][i]), int(arrays["episodes0"][i]))
+        return {"pool": pool, "log": list(meta["log"]), "rounds_done": int(meta["rounds_done"])}
+    except (KeyError, TypeError, ValueError, IndexError) as exc:
+        raise StorageError(f"{path}: corrupt round checkpoint ({exc}); delete it to redo the rounds") from None
+
+
+def _save_rounds(path, pool: dict, libs, log, rounds_done, digest):
+    cands = list(pool.values())
+    arrays = {f: np.stack([c.arrays[f] for c in cands]) for f in FIELDS}
+    for f in ("wins", "episodes", "first_round", "wins0", "episodes0"):
+        arrays[f] = np.array([getattr(c, f) for c in cands], np.int64)
+    meta = {"config": digest, "rounds_done": rounds_done, "log": log, "used": [[list(u) for u in c.used] for c in cands],
+            "estimates": {f"{r}x{b}": {"w": lib.w.tolist(), "n": lib.n.tolist(), "s": lib.s.tolist()}
+                          for (r, b), lib in libs.items()}}
     write_arrays(path, arrays, meta)
 
 
-def _baselines(cfg, table, evaluator, reds, blues, out, k_random, k_flat, k_heldout, budget):
+def _baselines(cfg, table, evaluator, reds, blues, out, keys) -> dict:
+    """The random population and the two GAs on the large scenario: (population, wins, episodes, size) each."""
     pc = cfg.pipeline
     n_wh = len(cfg.sim.warehouses)
-    # random population
-    rand = random_population(k_random, pc.baseline_population, blues, reds, len(table.names), table.n_int, table.n_float, n_wh)
+    rand = random_population(keys["random"], pc.baseline_population, blues, reds, len(table.names), table.n_int, table.n_float, n_wh)
     rand = _with_groups(rand, reds)
-    rwins = evaluator.wins(jax.random.fold_in(k_random, 1), rand, pc.episodes)
-    random_res = heldout(evaluator, k_heldout, rand, rwins / pc.episodes, pc.heldout_episodes)
-    # flat GA with the same episode budget
-    gens = max(1, budget // (pc.baseline_population * pc.episodes))
-    ga_cfg = GAConfig(population=pc.baseline_population, generations=gens, episodes=pc.episodes,
-                      elitism=cfg.ga.elitism, tournament=cfg.ga.tournament, crossover=cfg.ga.crossover, mutation=cfg.ga.mutation)
-    params = ga.GAParams(population=pc.baseline_population, elitism=cfg.ga.elitism, tournament=cfg.ga.tournament,
-                         crossover=cfg.ga.crossover, mutation=cfg.ga.mutation, n_blues=blues, n_reds=reds,
-                         n_heuristics=len(table.names), n_int=table.n_int, n_float=table.n_float, n_warehouses=n_wh)
-    state, curve, _ = evolve(ga_cfg, params, k_flat, evaluator, out / "flat_ga.npz",
-                             {"reds": reds, "blues": blues, "table": table.hash, "config": cfg.digest()}, 1)
-    flat_res = heldout(evaluator, k_heldout, state.population, np.asarray(state.fitness), pc.heldout_episodes)
-    flat_res["generations"] = gens
-    return random_res, flat_res, curve
+    rwins = evaluator.wins(jax.random.fold_in(keys["random"], 1), rand, pc.episodes)
+    res = {"random": (rand, rwins, np.full(len(rwins), pc.episodes), pc.baseline_population), "curves": {}}
+    meta = {"reds": reds, "blues": blues, "table": table.hash, "config": cfg.digest()}
+    runs = (("ga", cfg.ga, keys["ga"], "ga.npz"),
+            ("ga_matched", GAConfig(population=pc.baseline_population, generations=matched_generations(cfg), episodes=pc.episodes,
+                                    elitism=cfg.ga.elitism, tournament=cfg.ga.tournament, crossover=cfg.ga.crossover,
+                                    mutation=cfg.ga.mutation), keys["matched"], "flat_ga.npz"))
+    for name, gcfg, key, ckpt in runs:
+        params = ga.GAParams(population=gcfg.population, elitism=gcfg.elitism, tournament=gcfg.tournament,
+                             crossover=gcfg.crossover, mutation=gcfg.mutation, n_blues=blues, n_reds=reds,
+                             n_heuristics=len(table.names), n_int=table.n_int, n_float=table.n_float, n_warehouses=n_wh)
+        state, curve, _ = evolve(gcfg, params, key, evaluator, out / ckpt, meta, 1)
+        fit = np.asarray(state.fitness, float)
+        res[name] = (state.population, np.rint(fit * gcfg.episodes), np.full(len(fit), gcfg.episodes), gcfg.population)
+        res["curves"][name] = curve
+    return res
 
 
 def _with_groups(pop: Chromosome, reds: int) -> Chromosome:
@@ -327,21 +561,25 @@ def run_pipeline(cfg: RunConfig, table, red_table, run_dir: Path, progress=None)
     from hdsl.runtime.sim import Tables
 
     tables = Tables(table, red_table)
-    pop = max(cfg.pipeline.population, cfg.pipeline.baseline_population)
-    items = min(cfg.stage1.chunk, pop * cfg.pipeline.episodes)
+    pc = cfg.pipeline
+    pop = max(pc.population, pc.baseline_population, cfg.ga.population)
+    items = min(cfg.stage1.chunk, pop * max(pc.episodes, cfg.ga.episodes))
     libs = load_libraries(run_dir / "stage1", table.hash)
     if not libs:
         raise StorageError(f"{run_dir / 'stage1'}: no Stage 1 libraries; run Stage 1 first")
+    p_heldout = load_ptable(run_dir / "stage1")
     out = {}
-    for reds in cfg.pipeline.reds:
-        for ratio in cfg.pipeline.ratios:
+    for reds in pc.reds:
+        for ratio in pc.ratios:
             blues = scenario_blues(reds, ratio)
             if progress:
                 progress("scenario", reds=reds, blues=blues, ratio=ratio)
             evaluator = Evaluator(tables, cfg.sim, pop=pop, items=items, slots=items)
-            out[(reds, ratio)] = run_scenario(cfg, table, evaluator, libs, reds, blues,
+            out[(reds, ratio)] = run_scenario(cfg, table, evaluator, libs, p_heldout, reds, blues,
                                               run_dir / "pipeline" / f"R{reds}_B{blues}", progress)
     return out
 
 
-__all__ = ["Library", "assemble", "cell_table", "heldout", "load_libraries", "refine", "run_pipeline", "run_scenario"]
+__all__ = ["COMPARISONS", "Candidate", "Library", "METHODS", "assemble", "cell_table", "compare", "heldout", "load_libraries",
+           "load_ptable", "n_top", "ordering_holds", "paired_interval", "refine", "run_pipeline", "run_scenario",
+           "scenario_blues", "select", "stage1_episodes", "swap_one_group"]

@@ -11,17 +11,18 @@ and validated as one pydantic model. Every error names its source and field.
 from __future__ import annotations
 
 import copy
+import math
 import hashlib
 import json
 import tomllib
 from importlib import resources
-from typing import Any, Mapping, Sequence
+from typing import Any, Literal, Mapping, Sequence
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from hdsl.runtime.config import ConfigError, SimConfig
 
-PRESETS = ("quick", "paper")
+PRESETS = ("quick", "grid", "paper")
 
 
 class _Section(BaseModel):
@@ -56,18 +57,43 @@ class Stage1Config(_Section):
 
 
 class PipelineConfig(_Section):
-    reds: tuple[int, ...] = Field((10,), description="large-scenario red counts R")
-    ratios: tuple[float, ...] = Field((1.3, 1.5), description="blue/red ratios B/R")
+    reds: tuple[int, ...] = Field((10,), min_length=1, description="large-scenario red counts R")
+    ratios: tuple[float, ...] = Field((1.3, 1.5), min_length=1, description="blue/red ratios B/R (B = round(R * ratio))")
     k: int = Field(5, ge=1, description="largest red group (Stage 2)")
     allocations: int = Field(8, ge=1, description="best DP allocations M used by Stage 3")
     population: int = Field(64, ge=1, description="assembled chromosomes per round")
     episodes: int = Field(64, ge=1, description="episodes per assembled chromosome per round")
-    rounds: int = Field(4, ge=1, description="Stage 4 refinement rounds (round 0 is Stage 3)")
-    prior_k: float = Field(200.0, gt=0, description="K of the refinement w = K/(n+K) w_old + n/(n+K) w_obs")
-    sampling: str = Field("sub", pattern="^(sub|gene)$", description="sample whole sub-chromosomes ('sub') or single genes ('gene')")
-    attribution: str = Field("share", pattern="^(share|full)$", description="credit per group: 'share' = full win rate ** (1/G); 'full' = the full win rate (the paper)")
+    rounds: int = Field(4, ge=1, description="Stage 3 (round 0) and the Stage 4 refinement rounds after it")
+    prior_k: float = Field(200.0, gt=0, allow_inf_nan=False, description="K of the refinement w = K/(n+K) w1 + n/(n+K) w_obs")
+    count: Literal["episodes", "evaluations"] = Field(
+        "episodes", description="the unit of n in the refinement: full-scenario episodes, or chromosome evaluations (rounds)")
+    refinement: Literal["accumulate", "per_round"] = Field(
+        "accumulate", description="'accumulate': n and w_obs over every round so far, the Stage 1 estimate w1 as the prior "
+                                  "(the paper); 'per_round': this round's evidence shrunk toward the previous estimate")
+    attribution: Literal["full", "share"] = Field(
+        "full", description="credit per group: 'full' = the full team's win rate (the paper); 'share' = win rate ** (1/G)")
+    proposal: Literal["sample", "swap"] = Field(
+        "sample", description="Stage 4's new chromosomes: 'sample' = fresh Stage 3 samples from the refined weights (the "
+                              "paper); 'swap' = half of them the best chromosomes so far with one group's sub-chromosome "
+                              "resampled")
+    dp_input: Literal["heldout", "refined"] = Field(
+        "heldout", description="the table Stage 4's DP reads: 'heldout' = Stage 1's held-out P(r, b) every round; "
+                               "'refined' = each cell's best refined estimate (untried cells keep P)")
+    sampling: Literal["sub", "gene"] = Field("sub", description="sample whole sub-chromosomes ('sub') or single genes ('gene')")
+    validation_episodes: int = Field(64, ge=1, description="episodes (apart from the held-out ones) on which every method's shortlist is re-evaluated before its best is chosen")
     heldout_episodes: int = Field(512, ge=1, description="fresh episodes for every reported win rate")
-    baseline_population: int = Field(64, ge=2, description="flat-GA baseline population on the large scenario")
+    baseline_population: int = Field(64, ge=2, description="random and matched-budget GA baseline population on the large scenario")
+    bootstrap: int = Field(2000, ge=100, description="paired bootstrap resamples for the intervals on differences between methods")
+
+    @model_validator(mode="after")
+    def _scenarios(self):
+        for r in self.reds:
+            if r < 1:
+                raise ValueError(f"reds: every R must be at least 1, got {r}")
+        for x in self.ratios:
+            if not (math.isfinite(x) and x > 0):
+                raise ValueError(f"ratios: every B/R must be a positive number, got {x}")
+        return self
 
 
 class RunConfig(_Section):
@@ -76,6 +102,21 @@ class RunConfig(_Section):
     ga: GAConfig = Field(default_factory=GAConfig)
     stage1: Stage1Config = Field(default_factory=Stage1Config)
     pipeline: PipelineConfig = Field(default_factory=PipelineConfig)
+
+    @model_validator(mode="after")
+    def _feasible(self):
+        """Every large scenario must be coverable by groups of the Stage 1 cells: checked now, not after Stage 1."""
+        (r0, r1), (b0, b1) = self.stage1.reds, self.stage1.blues
+        k = min(self.pipeline.k, r1)
+        for R in self.pipeline.reds:
+            for ratio in self.pipeline.ratios:
+                B = int(round(R * ratio))
+                if not coverable(R, B, (r0, k), (b0, b1)):
+                    raise ValueError(
+                        f"pipeline: R = {R} at B/R = {ratio} gives B = {B} blues, which no split into groups of "
+                        f"{r0}..{k} reds with {b0}..{b1} blues each can use exactly (the Stage 1 cells, pipeline.k = "
+                        f"{self.pipeline.k}); at least {math.ceil(R / k) * b0} and at most {(R // r0) * b1} blues fit")
+        return self
 
     def to_dict(self) -> dict:
         return json.loads(self.model_dump_json())
@@ -86,6 +127,20 @@ class RunConfig(_Section):
         if sections:
             data = {k: data[k] for k in sections}
         return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
+
+
+def coverable(reds: int, blues: int, r_range: tuple[int, int], b_range: tuple[int, int]) -> bool:
+    """Whether `reds` x `blues` splits exactly into groups with reds in r_range and blues in b_range."""
+    (r0, r1), (b0, b1) = r_range, b_range
+    if r0 > r1 or b0 > b1 or blues > reds * b1 or blues < 1:
+        return False
+    ok = [[False] * (blues + 1) for _ in range(reds + 1)]
+    ok[0][0] = True
+    for R in range(1, reds + 1):
+        row = ok[R]
+        for B in range(1, blues + 1):
+            row[B] = any(ok[R - r][B - b] for r in range(r0, min(r1, R) + 1) for b in range(b0, min(b1, B) + 1))
+    return ok[reds][blues]
 
 
 def preset_text(name: str) -> str:
@@ -167,6 +222,10 @@ def load_run_config(preset: str | None = "quick", path: str | None = None, overr
             msg = str(err.get("msg", "invalid")).removeprefix("Value error, ")
             if err.get("type") == "extra_forbidden":
                 msg = "unknown setting"
-            where = next((f"--set {item}" for k, item in set_keys.items() if loc == k or loc.startswith(k + ".")), source)
+            head, _, rest = msg.partition(": ")
+            if rest and all(part.isidentifier() for part in head.split(".")):  # a validator naming its field
+                loc, msg = (f"{loc}.{head}" if loc else head), rest
+            where = next((f"--set {item}" for k, item in set_keys.items()
+                          if loc == k or loc.startswith(k + ".") or k.startswith(loc + ".")), source)
             lines.append(f"{where}: {loc or '<top>'}: {msg}")
         raise ConfigError("\n".join(lines)) from None

@@ -32,6 +32,7 @@ def run(args, ui) -> int:
     cfg = load_config(args)
     blue, red = load_tables(cfg, args.heuristics)
     from hdsl.cli.evolve_cmd import _evolve
+    from hdsl.runtime.report import paper_rows
     from hdsl.runtime.storage import StorageError, open_run, write_json
 
     out = Path(args.out)
@@ -44,14 +45,19 @@ def run(args, ui) -> int:
         wall = time.perf_counter() - t0
         rows = summary_rows(results)
         report = _report(cfg, blue, red, out, results, rows, wall)
-        write_json(out / "summary.json", {"wall_seconds": wall, "rows": rows, "stage1_seconds": stage1["summary"]["seconds"]})
+        write_json(out / "summary.json", {
+            "wall_seconds": wall, "rows": rows, "stage1_seconds": stage1["summary"]["seconds"],
+            "budgets": budgets(cfg, results),
+            "comparisons": {f"R{r}_B{res['blues']}": res["comparisons"] for (r, _), res in results.items()},
+            "ordering_holds": {f"R{r}_B{res['blues']}": res["ordering_holds"] for (r, _), res in results.items()},
+            "paper": paper_rows(results)})
     except StorageError as exc:
         ui.error(f"hdslc run: {exc}")
         return EXIT_USAGE
     if ui.json:
         ui.emit_json({"wall_seconds": wall, "rows": rows, "report": str(report)})
     else:
-        _print(ui, rows)
+        _print(ui, rows, results)
         ui.info(f"done in {wall:.0f} s; report: {report}")
     return EXIT_OK
 
@@ -72,52 +78,91 @@ def _pipeline(cfg, blue, red, out, ui):
             if event == "round":
                 bar.update(task, advance=1, status=f"{info['reds']}R×{info['blues']}B round {info['round'] + 1}/{info['rounds']} best {info['best']:.2f}")
             elif event == "scenario":
-                bar.update(task, status=f"{info['reds']}R×{info['blues']}B: baselines and held-out evaluation")
+                bar.update(task, status=f"{info['reds']}R×{info['blues']}B: Stage 3")
+            elif event == "baselines":
+                bar.update(task, status=f"{info['reds']}R×{info['blues']}B: baselines, selection and held-out evaluation")
 
         return run_pipeline(cfg, blue, red, out, progress=progress)
 
 
 def summary_rows(results):
+    from hdsl.runtime.pipeline import METHODS
+    from hdsl.runtime.report import METHOD_LABELS
+
     rows = []
     for (r, ratio), res in results.items():
-        for key, label in (("random", "random"), ("flat_ga", "flat GA"), ("stage3", "Stage 3"), ("stage4", "Stage 4")):
+        for key in METHODS:
             m = res["methods"][key]
-            rows.append({"reds": r, "blues": res["blues"], "B/R": ratio, "method": label,
-                         "top10": round(m["top10_mean"], 3), "top10_ci95": [round(x, 3) for x in m["top10_ci95"]],
-                         "best": round(m["best"], 3), "best_ci95": [round(x, 3) for x in m["best_ci95"]],
-                         "episodes": m["episodes"]})
+            rows.append({"reds": r, "blues": res["blues"], "B/R": ratio, "method": METHOD_LABELS[key], "key": key,
+                         "top10": round(float(m["top10_mean"]), 3), "top10_ci95": [round(float(x), 3) for x in m["top10_ci95"]],
+                         "best": round(float(m["best"]), 3), "best_ci95": [round(float(x), 3) for x in m["best_ci95"]],
+                         "episodes": int(m["episodes"]), "budget_episodes": int(m["budget_episodes"])})
     return rows
 
 
-def _print(ui, rows):
+def _print(ui, rows, results):
     from rich.table import Table
 
     t = Table(title="Held-out win rates (95% Wilson intervals)", title_justify="left")
     for col in ("R", "B", "B/R", "method", "top-10% mean", "best"):
         t.add_column(col, justify="right" if col not in ("method",) else "left")
     for row in rows:
-        t.add_row(str(row["reds"]), str(row["blues"]), str(row["B/R"]), row["method"],
+        t.add_row(str(row["reds"]), str(row["blues"]), f"{row['B/R']:g}", row["method"],
                   f"{row['top10']:.3f} [{row['top10_ci95'][0]:.2f}, {row['top10_ci95'][1]:.2f}]",
                   f"{row['best']:.3f} [{row['best_ci95'][0]:.2f}, {row['best_ci95'][1]:.2f}]")
     ui.table(t)
+    held = sum(bool(res.get("ordering_holds")) for res in results.values())
+    ui.info(f"Stage 4 >= Stage 3 > GA baseline >= random (paired 95% intervals, both statistics): {held} of {len(results)} scenarios")
+
+
+def budgets(cfg, results) -> dict:
+    from hdsl.runtime.pipeline import METHODS, stage1_episodes
+    from hdsl.runtime.report import METHOD_LABELS
+
+    out = {"Stage 1 (every cell, once for the grid)": stage1_episodes(cfg)}
+    for key in METHODS:
+        out[f"{METHOD_LABELS[key]} (per scenario, each)"] = int(next(iter(results.values()))["budget_episodes"][key]) if results else 0
+    return out
 
 
 def _report(cfg, blue, red, out, results, rows, wall):
     import jax
 
     from hdsl.runtime import render, report
+    from hdsl.runtime.pipeline import stage1_episodes
     from hdsl.runtime.sim import Tables
     from hdsl.runtime.stage1 import chromosome_from
     from hdsl.runtime.storage import read_arrays
 
     rdir = out / "report"
-    images = [report.pipeline_heatmaps(cfg, results, rdir), report.learning_curves(results, rdir)]
-    images += report.cooccurrence(results, blue.names, rdir)
-    images += [out / "stage1" / "heatmaps.png", out / "stage1" / "learning_curves.png"]
+    sel = (f"chosen on training + {cfg.pipeline.validation_episodes} validation episodes, measured on "
+           f"{cfg.pipeline.heldout_episodes} held-out episodes")
+    figures = [
+        (report.pipeline_heatmaps(cfg, results, rdir),
+         f"Figure 5. Held-out win rate over the grid of scenarios (rows: R reds; columns: B/R), for the GA baseline, "
+         f"Stage 3 and Stage 4. Top row: the mean of each method's top 10% of chromosomes; bottom row: its best "
+         f"chromosome ({sel})."),
+        (report.figure6(out, results, blue.names, rdir),
+         "Figure 6. Which heuristics the top 10% of chromosomes use (node size: how many agents run it; edge width: "
+         "how many teams use both), heuristics numbered from 0 as in the list below: (a) the Stage 1 GA's final "
+         "population in one small cell, (b) the GA baseline and (c) Stage 4 in one large scenario."),
+        (report.learning_curve(results, stage1_episodes(cfg), rdir),
+         "Learning curve in one large scenario: training win rate (best and top-10% of each round or generation) "
+         "against simulated episodes. Stage 1 is spent once for every scenario of the grid, so Stages 1-4 start at "
+         "this scenario's share of it (shaded); the GA baseline starts from nothing."),
+        (out / "stage1" / "heatmaps.png",
+         "Figure 3. Stage 1 on the small cells (rows reds, columns blues): a random population against the GA's final "
+         "population, top-10% mean and best; the GA's best is measured on held-out episodes (the P(r, b) that Stage 2 "
+         "reads), the rest on a fresh re-evaluation set."),
+        (out / "stage1" / "learning_curves.png",
+         "Stage 1 learning curves: the GA's best and mean fitness per generation in every cell (training episodes)."),
+    ]
     # a rendered episode of the best large team
     (r, ratio), res = max(results.items(), key=lambda kv: (kv[0][0], kv[1]["methods"]["stage4"]["best"]))
     arrays, meta = read_arrays(out / "pipeline" / f"R{r}_B{res['blues']}" / "best.npz")
     best = jax.tree_util.tree_map(lambda x: x[0], chromosome_from(arrays, "", r))
     tr = render.record(jax.random.key(cfg.seed + 99), best, Tables(blue, red), cfg.sim)
-    images += render.render_all(tr, rdir, stem=f"best_R{r}_B{res['blues']}")
-    return report.index_html(cfg, results, blue.names, images, out, rows, wall)
+    for p in render.render_all(tr, rdir, stem=f"best_R{r}_B{res['blues']}"):
+        figures.append((p, f"One engagement of Stage 4's best team at {r}R v {res['blues']}B (blue: defenders, red: "
+                           f"attackers), on an episode outside every training, validation and held-out set."))
+    return report.index_html(cfg, results, blue.names, figures, out, rows, wall, budgets(cfg, results))

@@ -1,17 +1,22 @@
-"""Stages 3-4 pieces: assembly, refinement, the DP table fed from library estimates."""
+"""Stages 3-4 pieces: assembly, the paper's refinement and its variants, honest selection, paired intervals."""
 
+import jax
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from hdsl.runtime import dp
-from hdsl.runtime.pipeline import Library, assemble, cell_table, refine, scenario_blues
+from hdsl.runtime.pipeline import (Candidate, Library, assemble, cell_table, compare, ordering_holds, paired_interval,
+                                   refine, scenario_blues, select, shrunk_rates, swap_one_group, validation_budget)
+from hdsl.runtime.runconfig import coverable
 
 
 def lib(r, b, L=3, w=None, n_int=2, n_float=3, seed=0):
     rng = np.random.default_rng(seed + 10 * r + b)
     return Library(r, b, rng.integers(0, 11, (L, b)).astype(np.int32), rng.integers(0, 5, (L, b)).astype(np.int32),
                    rng.integers(0, 1000, (L, b, n_int)).astype(np.int32), rng.random((L, b, n_float)).astype(np.float32),
-                   np.array(w if w is not None else [0.5] * L, float), np.full(L, 64.0))
+                   np.array(w if w is not None else [0.5] * L, float))
 
 
 @pytest.fixture
@@ -49,16 +54,53 @@ def test_gene_level_sampling_mixes_members(libs):
     assert mixed > 25
 
 
-def test_refinement_is_the_papers_shrinkage(libs):
-    w_old = libs[(2, 3)].w.copy()
-    used = [[(2, 3, 0), (3, 4, 1)], [(2, 3, 0)]]
-    wins = np.array([16, 32])
-    refine(libs, used, [2, 1], wins, 32, prior_k=200.0, attribution="full")
-    n = 64  # two chromosomes x 32 episodes used member (2,3,0)
-    w_obs = (16 + 32) / 64
-    assert libs[(2, 3)].w[0] == pytest.approx(200 / (n + 200) * w_old[0] + n / (n + 200) * w_obs)
-    assert libs[(2, 3)].w[1] == w_old[1]  # unused: unchanged
-    assert libs[(3, 4)].w[1] == pytest.approx(200 / 232 * 0.5 + 32 / 232 * 0.5)
+def test_a_swap_resamples_exactly_one_group(libs):
+    libs[(3, 4)].w[:] = [0.0, 0.0, 1.0]  # only member 2 can be drawn
+    libs[(2, 3)].w[:] = [0.0, 1.0, 0.0]
+    arrays, used = assemble(np.random.default_rng(0), dp.Allocation(((3, 4), (2, 3)), 0.2), libs, 5, "sub",
+                            fixed={0: 0, 1: 0})
+    parent = Candidate(arrays, used)
+    for seed in range(10):
+        child, child_used = swap_one_group(np.random.default_rng(seed), parent, libs, 5)
+        changed = [a != b for a, b in zip(used, child_used)]
+        assert sum(changed) == 1
+        assert child["group_sizes"].tolist() == arrays["group_sizes"].tolist()
+        gi = changed.index(True)
+        assert child_used[gi][2] == (2 if gi == 0 else 1)
+
+
+def test_the_papers_refinement_accumulates_and_takes_the_prior_once(libs):
+    """w = K/(n+K) w1 + n/(n+K) w_obs with n and w_obs over every round so far, w1 the Stage 1 estimate."""
+    w1 = libs[(2, 3)].prior[0]
+    refine(libs, [[(2, 3, 0), (3, 4, 1)], [(2, 3, 0)]], [2, 1], np.array([16, 32]), 32, prior_k=200.0, attribution="full")
+    n, w_obs = 64, (16 + 32) / 64
+    assert libs[(2, 3)].w[0] == pytest.approx(200 / (n + 200) * w1 + n / (n + 200) * w_obs)
+    assert libs[(2, 3)].w[1] == libs[(2, 3)].prior[1]  # unused: unchanged
+    refine(libs, [[(2, 3, 0)]], [1], np.array([0]), 32, prior_k=200.0, attribution="full")  # a second round
+    n, w_obs = 96, (16 + 32 + 0) / 96
+    assert libs[(2, 3)].w[0] == pytest.approx(200 / (n + 200) * w1 + n / (n + 200) * w_obs)
+    assert libs[(2, 3)].n[0] == 96
+
+
+def test_per_round_refinement_reapplies_the_shrinkage_to_the_refined_value(libs):
+    w1 = libs[(2, 3)].prior[0]
+    refine(libs, [[(2, 3, 0)]], [1], np.array([32]), 32, prior_k=200.0, attribution="full", refinement="per_round")
+    w_a = 200 / 232 * w1 + 32 / 232 * 1.0
+    assert libs[(2, 3)].w[0] == pytest.approx(w_a)
+    refine(libs, [[(2, 3, 0)]], [1], np.array([0]), 32, prior_k=200.0, attribution="full", refinement="per_round")
+    assert libs[(2, 3)].w[0] == pytest.approx(200 / 232 * w_a)  # the prior's weight decays geometrically
+    # the paper's rule, on the same evidence, weighs the two rounds equally
+    fresh = {(2, 3): lib(2, 3, w=[0.9, 0.1, 0.1])}
+    for wins in (32, 0):
+        refine(fresh, [[(2, 3, 0)]], [1], np.array([wins]), 32, prior_k=200.0, attribution="full")
+    assert fresh[(2, 3)].w[0] == pytest.approx(200 / 264 * w1 + 64 / 264 * 0.5)
+
+
+def test_evaluations_as_the_unit_of_n(libs):
+    w1 = libs[(1, 1)].prior[0]
+    refine(libs, [[(1, 1, 0)]], [1], np.array([8]), 32, prior_k=2.0, attribution="full", count="evaluations")
+    assert libs[(1, 1)].n[0] == 1
+    assert libs[(1, 1)].w[0] == pytest.approx(2 / 3 * w1 + 1 / 3 * 0.25)
 
 
 def test_share_attribution_takes_the_group_root(libs):
@@ -73,5 +115,118 @@ def test_cell_table_feeds_the_dp(libs):
     assert dp.validate(p, best) == pytest.approx(best.value)
 
 
+def test_untried_cells_keep_the_heldout_value_in_the_refined_table(libs):
+    base = np.full((3, 4), 0.7)
+    refine(libs, [[(2, 3, 1)]], [1], np.array([0]), 32, prior_k=200.0, attribution="full")
+    p = cell_table(libs, k=3, b_max=4, base=base)
+    assert p[0, 0] == 0.7 and p[2, 3] == 0.7  # (1, 1) and (3, 4): no full-scenario evidence yet
+    assert p[1, 2] == pytest.approx(libs[(2, 3)].w.max())
+
+
 def test_scenario_sizes():
     assert scenario_blues(10, 1.3) == 13 and scenario_blues(10, 1.5) == 15 and scenario_blues(30, 1.5) == 45
+
+
+# ---------------------------------------------------------------- selection and intervals
+
+
+class RateEvaluator:
+    """A stand-in for the simulator: chromosome i (its hid[0]) wins episode e iff u(key, e) < rate[i]."""
+
+    def __init__(self, rates):
+        self.rates = np.asarray(rates, float)
+        self.calls = []
+
+    def outcomes(self, key, pop, n):
+        ids = np.asarray(pop.hid)[:, 0]
+        self.calls.append((key, ids.tolist(), n))
+        u = np.random.default_rng(np.asarray(jax.random.key_data(key)).tolist()).random(n)
+        return u[None, :] < self.rates[ids][:, None]
+
+    def wins(self, key, pop, n):
+        return self.outcomes(key, pop, n).sum(axis=1)
+
+
+def _pop(n):
+    from hdsl.runtime.chromosome import Chromosome
+    import jax.numpy as jnp
+
+    z = jnp.zeros((n, 1), jnp.int32)
+    return Chromosome(jnp.arange(n, dtype=jnp.int32)[:, None], z, jnp.zeros((n, 1, 0), jnp.int32),
+                      jnp.zeros((n, 1, 0), jnp.float32), z, jnp.ones((n, 1), jnp.int32), n_reds=1)
+
+
+def test_selection_reranks_the_shortlist_on_validation_episodes():
+    # training says 0 is best by a hair; its true rate is the worst of the shortlist
+    ev = RateEvaluator([0.05, 0.9, 0.5, 0.1, 0.1, 0.1])
+    train_wins, train_eps = np.array([17, 16, 10, 1, 0, 0]), np.full(6, 32)
+    idx, info = select(ev, jax.random.key(7), _pop(6), train_wins, train_eps, top=1, val_episodes=400)
+    assert idx.tolist() == [1]
+    assert info["shortlist"] == 4 and ev.calls[0][1] == [0, 1, 2, 3]
+
+
+def test_shrinkage_trusts_long_evidence_over_a_lucky_newcomer():
+    rng = np.random.default_rng(0)
+    eps = np.full(60, 32)
+    wins = rng.binomial(32, 0.3, 60)
+    wins[0], wins[1] = 23, 208  # newcomer 0.72 on 32 episodes; veteran 0.65 on 320
+    eps[1] = 320
+    est = shrunk_rates(wins, eps)
+    assert est[1] > est[0]
+    same = shrunk_rates(wins[2:], eps[2:])  # equal episodes: the raw order
+    assert (np.argsort(-same, kind="stable") == np.argsort(-(wins[2:] / 32), kind="stable")).all()
+
+
+def test_selection_spends_at_most_its_validation_budget():
+    ev = RateEvaluator(np.linspace(0, 1, 40))
+    _, info = select(ev, jax.random.key(3), _pop(40), np.arange(40), np.full(40, 40), top=4, val_episodes=50)
+    assert info["validation_episodes"] == sum(len(ids) * n for _, ids, n in ev.calls) == validation_budget(4, 50)
+
+
+def test_selection_never_uses_more_than_its_shortlist():
+    ev = RateEvaluator(np.linspace(0, 1, 40))
+    idx, info = select(ev, jax.random.key(3), _pop(40), np.arange(40)[::-1], np.full(40, 40), top=3, val_episodes=50)
+    assert len(idx) == 3 and set(idx.tolist()) <= set(range(8))
+
+
+def test_paired_interval_on_identical_and_dominating_results():
+    rng = np.random.default_rng(0)
+    a = rng.random(500) < 0.4
+    same = paired_interval(a, a, 500, 0)
+    assert same["diff"] == 0 and same["ci95"] == [0.0, 0.0] and same["verdict"] == "≈"
+    better = a | (rng.random(500) < 0.3)
+    up = paired_interval(better, a, 500, 0)
+    assert up["diff"] > 0 and up["ci95"][0] > 0 and up["verdict"] == ">"
+    assert paired_interval(a, better, 500, 0)["verdict"] == "<"
+
+
+def test_the_ordering_needs_stage3_strictly_above_the_ga():
+    rng = np.random.default_rng(1)
+    good = (rng.random((4, 400)) < 0.6)
+    bad = (rng.random((4, 400)) < 0.05)
+    outcomes = {"stage4": good, "stage3": good, "ga": bad, "random": bad, "ga_matched": bad}
+    assert ordering_holds(compare(outcomes, 300, 0))
+    outcomes["stage3"] = bad
+    assert not ordering_holds(compare(outcomes, 300, 0))
+
+
+# ---------------------------------------------------------------- feasibility, as the config check sees it
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.integers(1, 15), st.integers(1, 40), st.integers(1, 5), st.integers(1, 8))
+def test_config_feasibility_agrees_with_the_dp(R, B, k, b_max):
+    """coverable() (checked when the config is read) says yes exactly when the DP finds an allocation."""
+    try:
+        dp.solve(np.full((k, b_max), 0.5), R, B, k=k, b_max=b_max)
+        found = True
+    except dp.InfeasibleError:
+        found = False
+    assert coverable(R, B, (1, k), (1, b_max)) == found
+
+
+def test_feasibility_respects_cells_that_start_above_one():
+    assert coverable(4, 4, (2, 2), (2, 2))  # two 2v2 groups
+    assert coverable(3, 3, (2, 5), (1, 8))  # one group of 3
+    assert not coverable(3, 3, (2, 2), (1, 8))  # 3 reds do not split into pairs
+    assert not coverable(4, 3, (2, 2), (2, 2))
