@@ -159,12 +159,10 @@ class Program:
     last: int
     decls: list[Def] = field(default_factory=list)
     output: Tok | None = None
+    names: dict[str, Def] = field(default_factory=dict)
 
     def lookup(self, name: str) -> Def | None:
-        for d in self.decls:
-            if d.name == name:
-                return d
-        return None
+        return self.names.get(name)
 
 
 def tokenize(text: str) -> list[Tok]:
@@ -242,7 +240,9 @@ class Index:
             if len(text) > 300:
                 text = text[:300] + " …"
             if prog.lookup(toks[j].text) is None:  # a redefinition is the checker's error; the first one counts
-                prog.decls.append(Def(toks[j].text, kw.text, toks[j], kw, toks[end], text))
+                d = Def(toks[j].text, kw.text, toks[j], kw, toks[end], text)
+                prog.decls.append(d)
+                prog.names[d.name] = d
 
     def program_at(self, line: int, col: int) -> Program | None:
         best = None

@@ -373,3 +373,21 @@ def test_the_server_does_not_import_jax(tmp_path):
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip() == "[]"
+
+
+def test_server_answers_while_a_large_file_is_checked(lsp, tmp_path):
+    # just under the 1 MB limit and valid: the parse takes seconds; it runs off the event loop
+    big = "heuristic h {\n" + "".join(f"    let a{i} = {i} + 2.5\n" for i in range(34_000)) + "    seek vec(0, 0)\n}\n"
+    assert 900_000 < len(big) < 1_000_000
+    big_uri = uri_of(tmp_path / "big.hdsl")
+    small = tmp_path / "small.hdsl"
+    lsp.open(big_uri, big)
+    lsp.open(uri_of(small), GOOD)
+    t0 = time.monotonic()
+    h = lsp.request("textDocument/hover", {"textDocument": {"uri": uri_of(small)}, "position": dict(zip(("line", "character"), position_of(GOOD, "nearest(")))}, timeout=20)
+    assert "nearest(set: agent set" in h["contents"]["value"]
+    assert time.monotonic() - t0 < 20, "a correctness bound: requests are not stuck behind a check"
+    assert lsp.diagnostics(big_uri, version=1, timeout=120) == []
+    assert lsp.diagnostics(uri_of(small), version=1, timeout=120) == []
+    syms = lsp.request("textDocument/documentSymbol", {"textDocument": {"uri": big_uri}}, timeout=60)
+    assert len(syms[0]["children"]) == 34_001
