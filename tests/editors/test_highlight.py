@@ -63,6 +63,7 @@ def test_unknown_characters_are_error_tokens():
 def test_registered_with_pygments_as_hdsl():
     from pygments.lexers import get_lexer_by_name, get_lexer_for_filename
 
+    # the entry point in pyproject.toml; an environment installed before it was added needs `pip install -e .` again
     assert isinstance(get_lexer_by_name("hdsl"), HdslLexer)
     assert isinstance(get_lexer_for_filename("chase.hdsl"), HdslLexer)
 
