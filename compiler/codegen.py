@@ -61,6 +61,24 @@ def key_use(programs: list[CheckedProgram]) -> tuple[bool, bool]:
     return step, episode
 
 
+def draw_sites(programs: list[CheckedProgram]) -> int:
+    """1 + the largest call-site number of a random call inside a `draw` (0 if none):
+    the columns of `_episode_uniforms` a simulator draws once at launch."""
+    from hdsl.dsl import ast as A
+
+    top = -1
+    for cp in programs:
+        for d in cp.program.decls:
+            if isinstance(d, A.Draw):
+                stack = [d.expr]
+                while stack:
+                    node = stack.pop()
+                    if id(node) in cp.sites:
+                        top = max(top, cp.sites[id(node)])
+                    stack.extend(A.children(node))
+    return top + 1
+
+
 def _has_random(e, random_calls: set) -> bool:
     from hdsl.dsl.ast import children
 
@@ -107,10 +125,17 @@ def module_source(programs: list[CheckedProgram]) -> str:
     uses_key, uses_ekey = key_use(programs)
     parts.append(f"USES_KEY = {uses_key}  # some program draws in a let (a fresh draw each step)")
     parts.append(f"USES_EKEY = {uses_ekey}  # some program draws in a draw (fixed for the episode)")
+    parts.append(f"DRAW_SITES = {draw_sites(programs)}  # columns of episode_uniforms (random call sites in draws)")
     parts.append("BATCH_LAST = True  # act also takes a batch of episodes with the batch axis last (see _dispatch)")
     parts.append("")
     parts.append("")
     parts.append("def act(key, ekey, view, hid, ig, fg):")
     parts.append('    """Every agent\'s intent: each program computed for every agent, the one named by hid selected."""')
     parts.append("    return _dispatch(PROGRAMS, key, ekey, view, hid, ig, fg, USES_KEY, USES_EKEY)")
+    parts.append("")
+    parts.append("")
+    parts.append("def episode_uniforms(ekey, n):")
+    parts.append('    """(n, DRAW_SITES) float32: the draws\' uniforms of n agents for the episode key ekey;')
+    parts.append('    pass them to act as ekey and every draw is the same, without hashing each step."""')
+    parts.append("    return _episode_uniforms(ekey, n, DRAW_SITES)")
     return "\n".join(parts) + "\n"

@@ -486,12 +486,34 @@ def _intercept(p, r):
 # ---------------------------------------------------------------- randomness
 
 
+def _is_key(k):
+    return jax.dtypes.issubdtype(jnp.asarray(k).dtype if not hasattr(k, "dtype") else k.dtype, jax.dtypes.prng_key)
+
+
 def _uniform(key, site, lo, hi):
     """A uniform draw on [lo, hi) from the agent's key, one stream per call site
-    (a batch of keys (*b,) gives a batch of draws)."""
+    (a batch of keys (*b,) gives a batch of draws).
+
+    In a draw, `key` may instead be the agent's episode uniforms drawn at launch
+    (`_episode_uniforms`: float32 (sites, *b)), whose row `site` is exactly the
+    value this call would compute from the agent's episode key."""
+    if not _is_key(key):
+        return lo + (hi - lo) * key[site]
     draw = lambda k: jax.random.uniform(jax.random.fold_in(k, site), (), jnp.float32)  # noqa: E731
     u = draw(key) if jnp.ndim(key) == 0 else jax.vmap(draw)(key)
     return lo + (hi - lo) * u
+
+
+def _episode_uniforms(ekey, n, sites):
+    """(n, sites) float32: row i, column j is uniform(fold_in(fold_in(ekey, i), j)),
+    what draw-site j of agent i computes from its episode key (agent i's episode
+    key is fold_in(ekey, i), see _dispatch). A simulator draws these once at
+    launch and passes them as `ekey`, so the hashes are not recomputed every step."""
+    def agent(i):
+        k = jax.random.fold_in(ekey, i)
+        return jax.vmap(lambda j: jax.random.uniform(jax.random.fold_in(k, j), (), jnp.float32))(
+            jnp.arange(sites, dtype=jnp.int32))
+    return jax.vmap(agent)(jnp.arange(n, dtype=jnp.int32))
 
 
 # ---------------------------------------------------------------- outputs
@@ -531,8 +553,10 @@ def _dispatch(programs, key, ekey, view: TeamView, hid, ig, fg, uses_key=True, u
     `_dispatch_grouped` runs each program only on the agents that use it (a
     batch with several programs; `grouped` forces one or the other). Each agent
     gets its own key streams, derived only when some program draws from them
-    (hashing a key costs as much as a small heuristic). An agent whose hid names
-    no program gets kind 0 and vec (0, 0)."""
+    (hashing a key costs as much as a small heuristic). `ekey` may instead be
+    the agents' episode uniforms drawn at launch (`_episode_uniforms`, float32
+    (N, sites, *b)): the same draws, without hashing every step. An agent whose
+    hid names no program gets kind 0 and vec (0, 0)."""
     batch = view.alive.shape[1:]  # () or (S,)
     if batch and jnp.ndim(view.target) == 1:
         view = view._replace(target=view.target[:, None])
@@ -559,10 +583,12 @@ def _dispatch_all(programs, key, ekey, view, hid, ig, fg, uses_key, uses_ekey) -
     batch = view.alive.shape[1:]
     rows = {f: getattr(view, f) for f in _ROW_FIELDS}
 
-    def one(i, row, h, igi, fgi):
+    drawn = not _is_key(ekey)  # the episode's uniforms, (N, sites, *b)
+
+    def one(i, row, h, igi, fgi, eki):
         obs = _observe(view, i, row)
         k = _fold(key, i) if uses_key else key
-        ek = _fold(ekey, i) if uses_ekey else ekey
+        ek = eki if drawn else _fold(ekey, i) if uses_ekey else ekey
         outs = [p(obs, igi, fgi, k, ek) for p in programs]
         kinds = [jnp.broadcast_to(o[0], batch) for o in outs]
         vecs = [jnp.broadcast_to(o[1], (2,) + batch) for o in outs]
@@ -571,7 +597,8 @@ def _dispatch_all(programs, key, ekey, view, hid, ig, fg, uses_key, uses_ekey) -
         vec = jnp.sum(jnp.where(hot[:, None], jnp.stack(vecs), 0.0), axis=0)
         return kind, vec
 
-    kind, vec = jax.vmap(one)(jnp.arange(n, dtype=jnp.int32), rows, hid, ig, fg)
+    ek_rows = ekey if drawn else jnp.zeros((n,), jnp.int32)
+    kind, vec = jax.vmap(one)(jnp.arange(n, dtype=jnp.int32), rows, hid, ig, fg, ek_rows)
     return Intent(kind, vec)
 
 
@@ -601,6 +628,7 @@ def _dispatch_grouped(programs, key, ekey, view, hid, ig, fg, uses_key, uses_eke
     starts = jnp.sum(h[None, :] < ks[:, None], axis=1, dtype=jnp.int32)
     counts = jnp.sum(h[None, :] == ks[:, None], axis=1, dtype=jnp.int32)
     lane = jnp.arange(chunk, dtype=jnp.int32)
+    drawn = not _is_key(ekey)  # the episode's uniforms, (N, sites, S)
 
     def columns(x, name, s):
         """Field x of the view at the episodes s (chunk,): batch axis -> chunk axis."""
@@ -624,7 +652,7 @@ def _dispatch_grouped(programs, key, ekey, view, hid, ig, fg, uses_key, uses_eke
             sub = TeamView(*(columns(x, f, s) for f, x in zip(TeamView._fields, view)))
             obs = _observe(sub, i, {f: cell(getattr(view, f), i, s) for f in _ROW_FIELDS})
             kk = _fold(key[s], i) if uses_key else key[s]
-            ek = _fold(ekey[s], i) if uses_ekey else ekey[s]
+            ek = cell(ekey, i, s) if drawn else _fold(ekey[s], i) if uses_ekey else ekey[s]
             kd, v = prog(obs, cell(ig, i, s), cell(fg, i, s), kk, ek)
             dest = jnp.where(valid, r, rows)  # padding lanes write nowhere
             kind = kind.at[dest].set(jnp.broadcast_to(kd, (chunk,)), mode="drop")

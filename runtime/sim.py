@@ -179,6 +179,10 @@ class State:
     done: jax.Array  # () bool
     cause: jax.Array  # () int32: a Cause; RUNNING until done
     reds_destroyed: jax.Array  # () int32: reds killed by blues (not counting one that hit the target)
+    # per-episode constants: each team's draw uniforms, drawn once at launch (see _episode_draws);
+    # None when its table has no draw (or is not a compiled hdsl table): its ekey is used instead
+    blue_draws: jax.Array | None = None  # (N, sites) float32
+    red_draws: jax.Array | None = None  # (R, sites) float32
 
 
 @_pytree
@@ -272,6 +276,18 @@ def _wrap(a):
     return jnp.mod(a + math.pi, _TWO_PI) - math.pi
 
 
+def _episode_draws(table, ekey, n: int):
+    """The uniforms of every `draw` of a compiled table for n agents, (n, sites)
+    float32, drawn once at launch from the team's episode key (the generated
+    module's `episode_uniforms`); the table's programs then read them instead of
+    hashing the episode key at every step, with exactly the same values. None for
+    a table without draws or one not compiled by hdsl (it gets the key)."""
+    module = getattr(table, "_module", None)
+    if not getattr(module, "DRAW_SITES", 0) or not getattr(table, "batch_last", False):
+        return None
+    return module.episode_uniforms(ekey, n)
+
+
 def reset(key: jax.Array, chromosome: Chromosome, tables: Tables, config: SimConfig,
           attackers: Attackers | None = None) -> State:
     """The state at launch of the episode with this (episode) key.
@@ -311,7 +327,8 @@ def reset(key: jax.Array, chromosome: Chromosome, tables: Tables, config: SimCon
 
     return State(blue=blue, red=red, attackers=attackers, target_alive=jnp.bool_(True),
                  t=jnp.int32(0), done=jnp.bool_(False), cause=jnp.int32(Cause.RUNNING),
-                 reds_destroyed=jnp.int32(0))
+                 reds_destroyed=jnp.int32(0), blue_draws=_episode_draws(tables.blue, keys.blue, n_blues),
+                 red_draws=_episode_draws(tables.red, keys.red, n_reds))
 
 
 # ---------------------------------------------------------------- one step
@@ -438,10 +455,12 @@ def step(key: jax.Array, state: State, chromosome: Chromosome, tables: Tables, c
 def _step(keys: EpisodeKeys, state: State, chromosome: Chromosome, tables: Tables, config: SimConfig) -> State:
     state = replace(state, blue=_with_direction(state.blue), red=_with_direction(state.red))
     k_blue, k_red = _step_keys(keys, state.t)
-    blue_intent = _act(tables.blue, k_blue, keys.blue, team_view(state, "blue", config),
-                                  chromosome.hid, chromosome.igenes, chromosome.fgenes)
-    red_intent = _act(tables.red, k_red, keys.red, team_view(state, "red", config),
-                                state.attackers.hid, state.attackers.igenes, state.attackers.fgenes)
+    ek_blue = keys.blue if state.blue_draws is None else state.blue_draws
+    ek_red = keys.red if state.red_draws is None else state.red_draws
+    blue_intent = _act(tables.blue, k_blue, ek_blue, team_view(state, "blue", config),
+                       chromosome.hid, chromosome.igenes, chromosome.fgenes)
+    red_intent = _act(tables.red, k_red, ek_red, team_view(state, "red", config),
+                      state.attackers.hid, state.attackers.igenes, state.attackers.fgenes)
     moved = replace(state, blue=_fly(state.blue, blue_intent, config, "blue"),
                     red=_fly(state.red, red_intent, config, "red"))
     # Collisions run in a conditional (skipped once every episode of a batch has

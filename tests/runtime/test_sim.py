@@ -589,3 +589,27 @@ def test_with_the_shipped_heuristics_and_attacker(config):
                if jnp.issubdtype(x.dtype, jnp.floating))
     rates = sim.evaluate_table_homogeneous(blue, 2, 3, 32, 0, config=config)
     assert len(rates) == len(blue.names) and max(rates) > 0.3
+
+
+def test_draws_drawn_at_launch_equal_draws_hashed_every_step():
+    """reset stores each team's draw uniforms (State.blue_draws / red_draws); stepping
+    with them gives bit-for-bit the states of stepping with the episode keys, as before."""
+    from hdsl.compiler.table import build_table
+    from hdsl.heuristics import library_paths
+
+    blue = build_table(paths=[str(p) for p in library_paths()])
+    tables = sim.Tables(blue, sim.default_red_table())
+    config = SimConfig()
+    pop = random_population(jax.random.key(0), 1, 6, 4, len(blue.names), blue.n_int, blue.n_float, 5)
+    c = chrom.take(pop, 0)
+    c = dataclasses.replace(c, hid=c.hid.at[:3].set(blue.index("circle")))  # circle draws its radius
+    key = jax.random.key(3)
+    s = sim.reset(key, c, tables, config)
+    assert s.blue_draws.shape[0] == 6 and s.red_draws.shape[0] == 4
+    s0 = dataclasses.replace(s, blue_draws=None, red_draws=None)
+    step = jax.jit(lambda s: sim.step(key, s, c, tables, config))
+    for _ in range(40):
+        s, s0 = step(s), step(s0)
+    for a, b in zip(jax.tree_util.tree_leaves(dataclasses.replace(s, blue_draws=None, red_draws=None)),
+                    jax.tree_util.tree_leaves(s0)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
