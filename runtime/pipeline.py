@@ -157,11 +157,16 @@ def assemble(rng: np.random.Generator, allocation: dp.Allocation, libs: dict, n_
 
 
 def swap_one_group(rng: np.random.Generator, parent: "Candidate", libs: dict, n_groups_max: int):
-    """A copy of `parent` (mode "sub") with one group's sub-chromosome resampled from its cell's weights."""
+    """A copy of `parent` (mode "sub") with one group's sub-chromosome replaced by another member of its
+    cell's library, drawn in proportion to the refined weights (the same member again only when it is the only one)."""
     groups = tuple((r, b) for r, b, _ in parent.used)
     fixed = {gi: j for gi, (_, _, j) in enumerate(parent.used)}
     gi = int(rng.integers(len(groups)))
-    del fixed[gi]
+    lib, old = libs[groups[gi]], fixed[gi]
+    w = lib.w.copy()
+    if len(w) > 1:
+        w[old] = 0.0
+    fixed[gi] = int(rng.choice(len(w), p=w / w.sum())) if w.sum() > 0 else old
     return assemble(rng, dp.Allocation(groups, 0.0), libs, n_groups_max, "sub", fixed)
 
 
@@ -384,7 +389,7 @@ def run_scenario(cfg: RunConfig, table, evaluator: Evaluator, libs_stage1: dict,
     """Stages 2-4 and (with `baselines`) the baselines on one scenario, resumable; the result dict."""
     pc = cfg.pipeline
     done = out / "result.json"
-    digest = cfg.digest()
+    digest = cfg.scenario_digest()
     if done.exists():
         res = read_json(done)
         if isinstance(res, dict) and res.get("config") == digest:
@@ -534,7 +539,7 @@ def _baselines(cfg, table, evaluator, reds, blues, out, keys) -> dict:
     rand = _with_groups(rand, reds)
     rwins = evaluator.wins(jax.random.fold_in(keys["random"], 1), rand, pc.episodes)
     res = {"random": (rand, rwins, np.full(len(rwins), pc.episodes), pc.baseline_population), "curves": {}}
-    meta = {"reds": reds, "blues": blues, "table": table.hash, "config": cfg.digest()}
+    meta = {"reds": reds, "blues": blues, "table": table.hash, "config": cfg.scenario_digest()}
     runs = (("ga", cfg.ga, keys["ga"], "ga.npz"),
             ("ga_matched", GAConfig(population=pc.baseline_population, generations=matched_generations(cfg), episodes=pc.episodes,
                                     elitism=cfg.ga.elitism, tournament=cfg.ga.tournament, crossover=cfg.ga.crossover,

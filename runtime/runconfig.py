@@ -73,9 +73,9 @@ class PipelineConfig(_Section):
     attribution: Literal["full", "share"] = Field(
         "full", description="credit per group: 'full' = the full team's win rate (the paper); 'share' = win rate ** (1/G)")
     proposal: Literal["sample", "swap"] = Field(
-        "sample", description="Stage 4's new chromosomes: 'sample' = fresh Stage 3 samples from the refined weights (the "
-                              "paper); 'swap' = half of them the best chromosomes so far with one group's sub-chromosome "
-                              "resampled")
+        "swap", description="Stage 4's new chromosomes: 'swap' (default) = half of them the best chromosomes so far with "
+                            "one group's sub-chromosome replaced from its cell's refined weights, half fresh samples; "
+                            "'sample' = all fresh Stage 3 samples from the refined weights (the paper)")
     dp_input: Literal["heldout", "refined"] = Field(
         "heldout", description="the table Stage 4's DP reads: 'heldout' = Stage 1's held-out P(r, b) every round; "
                                "'refined' = each cell's best refined estimate (untried cells keep P)")
@@ -126,6 +126,13 @@ class RunConfig(_Section):
         data = self.to_dict()
         if sections:
             data = {k: data[k] for k in sections}
+        return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
+
+    def scenario_digest(self) -> str:
+        """The digest of everything that shapes one large scenario's results: the whole config less the
+        list of scenarios (pipeline.reds, pipeline.ratios), so a grid can grow or shrink and keep its finished scenarios."""
+        data = self.to_dict()
+        data["pipeline"] = {k: v for k, v in data["pipeline"].items() if k not in ("reds", "ratios")}
         return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
 
 

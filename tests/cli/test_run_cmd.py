@@ -38,13 +38,40 @@ def full_run(tmp_path_factory):
 
 def test_the_report_holds_every_figure(full_run):
     page = (full_run / "index.html").read_text()
-    for name in ("heatmaps", "learning_curves", "cooccurrence_R3_B3", "best_R3_B3_launch"):
+    for name in ("fig5_heatmaps", "fig6_cooccurrence", "learning_curve", "stage1/heatmaps", "stage1/learning_curves",
+                 "best_R3_B3_launch"):
         assert name in page
-    rows = json.loads((full_run / "summary.json").read_text())["rows"]
-    assert {r["method"] for r in rows} == {"random", "flat GA", "Stage 3", "Stage 4"}
+    assert page.count("<img") == page.count("<figcaption>") >= 6  # every figure has its caption
+    assert "np.float" not in page and "Paired comparisons" in page and "paper" in page
+    summary = json.loads((full_run / "summary.json").read_text())
+    rows = summary["rows"]
+    assert {r["method"] for r in rows} == {"random", "GA baseline", "GA, matched budget", "Stage 3", "Stage 4"}
     for r in rows:
         assert 0 <= r["top10_ci95"][0] <= r["top10"] <= r["top10_ci95"][1] <= 1
-        assert r["episodes"] == 16
+        assert r["episodes"] == 16 and r["budget_episodes"] > 0
+    comp = summary["comparisons"]["R3_B3"]["stage4-stage3"]
+    for stat in ("best", "top10"):
+        lo, hi = comp[stat]["ci95"]
+        assert lo <= comp[stat]["diff"] <= hi and comp[stat]["verdict"] in (">", "<", "≈")
+    assert len(summary["paper"]) == 8
+
+
+@pytest.mark.parametrize("setting, named", [
+    ("pipeline.reds=[0]", "pipeline.reds"),
+    ("pipeline.ratios=[0.1]", "B/R = 0.1"),
+    ("pipeline.ratios=[]", "pipeline.ratios"),
+    ("pipeline.attribution=bogus", "pipeline.attribution"),
+    ("pipeline.refinement=sometimes", "pipeline.refinement"),
+    ("pipeline.ratios=[9.0]", "B = 27"),
+])
+def test_bad_pipeline_settings_stop_before_stage1(tmp_path, capsys, setting, named):
+    from hdsl.cli import main
+
+    out = tmp_path / "never"
+    code = main(["run", "--out", str(out), *TINY[:-1], "--set", setting])
+    err = capsys.readouterr().err
+    assert code == 2 and named in err and "Traceback" not in err
+    assert not out.exists()
 
 
 def test_a_killed_pipeline_resumes_to_the_same_result(full_run, tmp_path):

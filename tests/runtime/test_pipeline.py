@@ -54,9 +54,9 @@ def test_gene_level_sampling_mixes_members(libs):
     assert mixed > 25
 
 
-def test_a_swap_resamples_exactly_one_group(libs):
-    libs[(3, 4)].w[:] = [0.0, 0.0, 1.0]  # only member 2 can be drawn
-    libs[(2, 3)].w[:] = [0.0, 1.0, 0.0]
+def test_a_swap_replaces_exactly_one_group(libs):
+    libs[(3, 4)].w[:] = [0.5, 0.0, 1.0]  # member 0 is the parent's; only 2 can replace it
+    libs[(2, 3)].w[:] = [0.5, 1.0, 0.0]
     arrays, used = assemble(np.random.default_rng(0), dp.Allocation(((3, 4), (2, 3)), 0.2), libs, 5, "sub",
                             fixed={0: 0, 1: 0})
     parent = Candidate(arrays, used)
