@@ -122,6 +122,10 @@ _TOKEN_RE = re.compile(
     re.S,
 )
 
+# How much of a line before the cursor completion and hover look at: enough for
+# any real expression, and it keeps the backtracking searches over it bounded.
+MAX_CONTEXT = 400
+
 DECL_KEYWORDS = ("param", "draw", "let")
 STMT_KEYWORDS = DECL_KEYWORDS + ("seek", "move", "steer")
 PROGRAM_KINDS = ("heuristic", "attacker")
@@ -235,7 +239,7 @@ class Index:
             end = (stmts[n + 1] if n + 1 < len(stmts) else prog.last + 1) - 1
             while end > j and (toks[end].kind == "comment" or (end == prog.last and toks[end].text == "}")):
                 end -= 1
-            pieces = [t.text for t in toks[i:end + 1] if t.kind != "comment"]
+            pieces = [t.text for t in toks[i:min(end + 1, i + 200)] if t.kind != "comment"]
             text = _join(pieces)
             if len(text) > 300:
                 text = text[:300] + " …"
@@ -413,7 +417,7 @@ class Analysis:
     def chain_type(self, prefix: str, prog: Program | None) -> T | None:
         """The type of the expression that ends `prefix` (text before a '.'), when it is
         a name, a field chain or a builtin call; None when it cannot be told."""
-        s = prefix.rstrip()
+        s = prefix[-MAX_CONTEXT:].rstrip()
         if s.endswith(")"):
             depth = 0
             for k in range(len(s) - 1, -1, -1):
@@ -508,6 +512,7 @@ class Analysis:
         prefix = line_text[: min(col, len(line_text))]
         if "#" in prefix:  # hdsl has no strings: a '#' before the cursor starts a comment
             return []
+        prefix = prefix[-MAX_CONTEXT:]  # the regular expressions below then take bounded time on any line
         m = re.search(r"(?<!\.)\.\s*(" + NAME + r")?$|(?<!\.)\.$", prefix)
         prog = ix.program_at(line, col)
         if m and not prefix[: m.start()].endswith("."):

@@ -150,4 +150,12 @@ def test_the_index_is_bounded_on_hostile_text():
     an.symbols()
     binary = "".join(chr(c) for c in range(0, 0x3000)) + "\udcff"
     Analysis(binary).symbols()
-    assert time.monotonic() - t < 20  # a correctness bound: linear work, no hang
+    # one very long line: the searches before the cursor must not backtrack over all of it
+    for line in ("a" * 300_000 + "(", "a" * 300_000 + "(.", "a." * 150_000, "(a)." * 75_000):
+        text = "heuristic h {\n    let x = " + line + "\n    seek target\n}\n"
+        an = Analysis(text)
+        n = len(text.split("\n")[1])
+        an.complete(1, n)
+        an.hover(1, n - 1)
+        an.definition(1, n // 2)
+    assert time.monotonic() - t < 60  # a correctness bound: linear work, no hang
