@@ -317,6 +317,7 @@ HOSTILE = {
     "one_megabyte": ("heuristic h {\n" + "    let a = 1 + 2  # padding\n" * 40000 + "    seek vec(0, 0)\n}\n", "too-large"),
     "nested_parens": (_nested(10_000), "too-deep"),
     "binary": ("\x00\x01\x02\xff\ufffd\x7f\x1b[31m" + "".join(chr(c) for c in range(0, 0x800, 7)) + "\udcff" * 3, "syntax"),
+    "long_line": ("heuristic h {\n    let x = " + "a" * 300_000 + "(\n    seek target\n}\n", "syntax"),
     "long_operator_chain": ("heuristic h {\n    let x = " + " + ".join(["1"] * 30_000) + "\n    seek vec(x, x)\n}\n", "too-deep"),
 }
 
@@ -329,11 +330,14 @@ def test_hostile_input_is_a_diagnostic_in_bounded_time(lsp, tmp_path, name):
     lsp.open(uri, text)
     diags = lsp.diagnostics(uri, version=1, timeout=30)
     assert code in [d["code"] for d in diags], diags[:3]
-    # the server still answers every request on that document
-    line = min(1, text.count("\n"))
-    lsp.at("textDocument/hover", uri, line, 10)
-    lsp.at("textDocument/completion", uri, line, 10)
-    lsp.at("textDocument/definition", uri, line, 10)
+    # the server still answers every request on that document, at the end of its longest line
+    lines = text.split("\n")
+    line = max(range(len(lines)), key=lambda i: len(lines[i]))
+    col = sum(2 if ord(c) > 0xFFFF else 1 for c in lines[line])  # UTF-16 units
+    lsp.at("textDocument/hover", uri, line, col - 1)
+    lsp.at("textDocument/completion", uri, line, col)
+    lsp.at("textDocument/definition", uri, line, col // 2)
+    lsp.at("textDocument/references", uri, line, col // 2, context={"includeDeclaration": True})
     lsp.request("textDocument/documentSymbol", {"textDocument": {"uri": uri}})
     assert lsp.request("textDocument/formatting", {"textDocument": {"uri": uri}, "options": {"tabSize": 4, "insertSpaces": True}}) is None
     assert time.monotonic() - t0 < 30, "a correctness bound: hostile input must not hang the server"
