@@ -77,7 +77,6 @@ class HdslLexer(RegexLexer):
     aliases = ["hdsl"]
     filenames = ["*.hdsl"]
     mimetypes = ["text/x-hdsl"]
-    url = "https://github.com/hdsl/hdsl"
 
     tokens = {
         "root": [

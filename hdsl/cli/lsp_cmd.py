@@ -38,6 +38,10 @@ def run(args, ui) -> int:
                 raise
             ui.error(MISSING.format(name=name))
             return EXIT_USAGE
+    import sys
+
     from hdsl.lsp.server import serve
 
+    if sys.stdin.isatty():
+        ui.error("hdslc lsp: speaking LSP on stdin/stdout; an editor starts this (see docs/editors.md). Ctrl-C to quit.")
     return serve()

@@ -35,20 +35,11 @@ class CheckResult:
     binding_types: dict[str, dict[str, T]] | None
 
 
-def _driver():
-    """The front-end driver ``hdslc check`` runs: (path, text) pairs -> (programs, diagnostics)."""
-    try:
-        from hdsl.dsl.frontend import check_sources
-    except ModuleNotFoundError as exc:  # before dsl/frontend.py, the driver lived in the compiler
-        if exc.name != "hdsl.dsl.frontend":
-            raise
-        from hdsl.compiler.table import load_sources as check_sources
-    return check_sources
-
-
 def check_text(text: str, path: str) -> CheckResult:
     """``hdslc check`` on one in-memory file: the same functions, the same diagnostics."""
-    programs, diags = _driver()([(path, text)])
+    from hdsl.dsl.frontend import check_sources  # the front-end driver `hdslc check` runs (via check_paths)
+
+    programs, diags = check_sources([(path, text)])
     types = None
     if not diags:
         types = {cp.name: dict(cp.binding_types) for cp in programs}
