@@ -22,6 +22,7 @@ names the file and the field, e.g. ``run.toml: sim.dt: must be greater than 0``.
 
 from __future__ import annotations
 
+import json
 import math
 import tomllib
 from collections.abc import Mapping
@@ -47,6 +48,28 @@ _DEFAULT_WAREHOUSES: tuple[Point, ...] = (
 
 class ConfigError(UserError, ValueError):
     """A configuration that cannot be used; the message names the file and the field."""
+
+
+def _has_bool(value: Any) -> bool:
+    if isinstance(value, bool):
+        return True
+    return isinstance(value, (list, tuple)) and any(_has_bool(v) for v in value)
+
+
+def reject_bools(model: type[BaseModel], data: Any) -> Any:
+    """A model's "before" check: ``true`` / ``false`` given for (or inside) a field
+    that holds no bool, which pydantic would quietly read as 1 / 0. The message
+    names the field."""
+    if isinstance(data, Mapping):
+        for name, value in data.items():
+            info = model.model_fields.get(name)
+            if info is None or "bool" in str(info.annotation) or not _has_bool(value):
+                continue
+            ann = info.annotation
+            kind = ("a table" if isinstance(ann, type) and issubclass(ann, BaseModel) else
+                    "a list of numbers" if str(ann).startswith("tuple") else "a number" if ann in (int, float) else "a name")
+            raise ValueError(f"{name}: must be {kind}, not {json.dumps(value)}")
+    return data
 
 
 class SimConfig(BaseModel):
@@ -134,6 +157,11 @@ class SimConfig(BaseModel):
         "are checked against the target (a red touching a blue and the target in the same "
         "step dies without harming the target). 'target_first': the reverse.",
     )
+
+    @model_validator(mode="before")
+    @classmethod
+    def _no_bools(cls, data: Any) -> Any:
+        return reject_bools(cls, data)
 
     @model_validator(mode="after")
     def _check(self) -> SimConfig:

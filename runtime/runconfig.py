@@ -20,13 +20,18 @@ from typing import Any, Literal, Mapping, Sequence
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from hdsl.runtime.config import ConfigError, SimConfig
+from hdsl.runtime.config import ConfigError, SimConfig, reject_bools
 
 PRESETS = ("quick", "grid", "paper")
 
 
 class _Section(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _no_bools(cls, data):
+        return reject_bools(cls, data)  # `ga.population=true` is an error, not 1
 
 
 class GAConfig(_Section):

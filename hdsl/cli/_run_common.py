@@ -27,7 +27,26 @@ def load_config(args):
     from hdsl.runtime.runconfig import load_run_config
 
     use_cpu_cores()  # DeviceConfigError, ConfigError: user errors, exit 2 (hdsl.cli.exit_status)
-    return load_run_config(args.preset, args.config, args.overrides, args.seed)
+    cfg = load_run_config(args.preset, args.config, args.overrides, args.seed)
+    red_paths(cfg)  # an unknown attacker is a config error now, not after Stage 1 has started
+    return cfg
+
+
+def red_paths(cfg) -> list[str]:
+    """The attacker file the config names (sim.red_program: a shipped attacker's name or
+    an .hdsl file; default the shipped default). Raises ConfigError naming the setting."""
+    from pathlib import Path
+
+    from hdsl.heuristics import DEFAULT_ATTACKER, attacker_path, attacker_paths
+    from hdsl.runtime.config import ConfigError
+
+    red = getattr(cfg.sim, "red_program", None) or DEFAULT_ATTACKER
+    path = Path(red) if red.endswith(".hdsl") else attacker_path(red)
+    if not path.is_file():
+        shipped = ", ".join(p.stem for p in attacker_paths())
+        what = f"no such file {red}" if red.endswith(".hdsl") else f"no shipped attacker '{red}' (shipped: {shipped})"
+        raise ConfigError(f"sim.red_program: {what}; give a shipped attacker's name or an .hdsl file")
+    return [str(path)]
 
 
 def load_tables(cfg, extra_dirs=()):
@@ -35,16 +54,14 @@ def load_tables(cfg, extra_dirs=()):
     from hdsl.cli._files import collect
     from hdsl.compiler.table import build_table
     from hdsl.dsl.diagnostics import DiagnosticError
-    from hdsl.heuristics import DEFAULT_ATTACKER, attacker_path, library_paths
+    from hdsl.heuristics import library_paths
 
     paths = [str(p) for p in library_paths()]
     if extra_dirs:
         paths += collect(list(extra_dirs))
-    red = getattr(cfg.sim, "red_program", None) or DEFAULT_ATTACKER
-    red_paths = [red] if red.endswith(".hdsl") else [str(attacker_path(red))]
     try:
         blue = build_table(paths=paths)
-        reds = build_table(paths=red_paths, kind="attacker")
+        reds = build_table(paths=red_paths(cfg), kind="attacker")
     except DiagnosticError as exc:
         raise UsageError(f"the heuristics do not compile:\n{exc}") from None
     return blue, reds
