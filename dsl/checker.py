@@ -105,8 +105,11 @@ class _Checker:
             self.error(span, "'it' is reserved for the element of a set builtin", "redefinition")
             return
         if name in OPS:
-            self.error(span, f"'{name}' is a builtin and cannot be redefined", "redefinition")
-            return
+            # One diagnostic, at the declaration. The name is still bound (with its declared
+            # type), so later uses check as the author meant instead of each reporting
+            # "'rotate' is a builtin function; call it as rotate(...)", the wrong fix.
+            self.error(span, f"'{name}' is the name of a builtin and cannot be used as a {how} name", "redefinition",
+                       f"rename the {how}, e.g. '{name}_{'amount' if how == _BIND_PARAM else 'value'}'; builtin names and keywords are reserved")
         self.scope[name] = (t, how)
 
     def param(self, p: A.Param) -> None:

@@ -52,7 +52,7 @@ heuristic swing_chase {
 def main() -> None:
     out = out_dir("06")
     prompt = hdsl.prompt(n=2)
-    print(f"prompt: {len(prompt):,} characters; it states the reserved names: {'cannot be used as' in prompt}")
+    print(f"prompt: {len(prompt):,} characters; it states the reserved names: {'Reserved names' in prompt}")
     with FakeChatServer([Reply(FIRST_ANSWER), Reply(REPAIRED)]) as server:
         report = hdsl.generate(server.base_url, "fake-model", out, n=2, max_repairs=1)
         asked = len(server.requests)

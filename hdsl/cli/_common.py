@@ -36,6 +36,18 @@ class UsageError(UserError):
     """A bad argument, a missing file, a bad config: exit code 2."""
 
 
+#: Width of tables written to a pipe or a file: wide enough that no row wraps (rich would
+#: otherwise assume 80 columns and break paths mid-word); a terminal keeps its own width.
+PIPE_WIDTH = 1000
+
+
+def _width(stream) -> int | None:
+    try:
+        return None if stream.isatty() else PIPE_WIDTH
+    except (AttributeError, ValueError):  # a closed or odd stream
+        return PIPE_WIDTH
+
+
 @dataclass
 class Ui:
     quiet: bool = False
@@ -52,7 +64,7 @@ class Ui:
         if self._console is None:
             from rich.console import Console
 
-            self._console = Console(highlight=False, soft_wrap=True)
+            self._console = Console(highlight=False, soft_wrap=True, width=_width(sys.stdout))
         return self._console
 
     @property
@@ -60,7 +72,7 @@ class Ui:
         if self._err is None:
             from rich.console import Console
 
-            self._err = Console(stderr=True, highlight=False, soft_wrap=True)
+            self._err = Console(stderr=True, highlight=False, soft_wrap=True, width=_width(sys.stderr))
         return self._err
 
     def out(self, text: str) -> None:

@@ -90,8 +90,8 @@ def add_parser(sub: Any) -> None:
                       epilog="examples:\n  hdslc llm prompt --n 3\n  hdslc llm prompt --examples chase circle my.hdsl\n"
                              "  hdslc llm prompt --task 'Write one heuristic that guards the target at radius 0.3.'",
                       formatter_class=argparse.RawDescriptionHelpFormatter)
-    q.add_argument("--task", metavar="TEXT", help="the task, instead of the default (propose N new strategies)")
-    q.add_argument("--n", type=_positive_int, default=5, metavar="N", help="how many strategies the default task asks for (default 5)")
+    q.add_argument("--task", metavar="TEXT", help="the task, instead of the default (propose N new strategies); the format and naming rules stay")
+    q.add_argument("--n", type=_positive_int, metavar="N", help="how many heuristics to ask for (default 5; with --task, as many as the task says)")
     q.add_argument("--examples", nargs="+", metavar="FILE", help="example .hdsl files or shipped heuristic names (default: chase predictive_interception zone_defense)")
     add_output_flags(q)
     q.set_defaults(func=run, llm_func=_prompt)
@@ -124,7 +124,7 @@ def add_parser(sub: Any) -> None:
     g.add_argument("--model", required=True, metavar="M", help="the model name the endpoint expects")
     g.add_argument("--base-url", metavar="URL", default=None,
                    help="the endpoint's base URL (default: $OPENAI_BASE_URL, else https://api.openai.com/v1)")
-    g.add_argument("--n", type=_positive_int, default=5, metavar="N", help="strategies to ask for (default 5)")
+    g.add_argument("--n", type=_positive_int, metavar="N", help="heuristics to ask for (default 5; with --task, as many as the task says)")
     g.add_argument("--max-repairs", type=_count, default=2, metavar="K", help="repair rounds per rejected candidate (default 2)")
     g.add_argument("--out", metavar="DIR", default="llm_accepted", help="where accepted heuristics go (default ./llm_accepted)")
     g.add_argument("--log", metavar="FILE", help="the run log, JSON lines (default DIR/generate-<time>.jsonl)")
@@ -133,7 +133,7 @@ def add_parser(sub: Any) -> None:
     g.add_argument("--temperature", type=float, default=0.7, metavar="T", help="sampling temperature (default 0.7)")
     g.add_argument("--retries", type=_count, default=4, metavar="R", help="retries per request on timeouts, 429, 5xx, connection errors (default 4)")
     g.add_argument("--retry-delay", type=_delay, default=1.0, metavar="S", help="first backoff delay, doubled each retry (default 1 s, at most 30 s)")
-    g.add_argument("--task", metavar="TEXT", help="the task, instead of the default")
+    g.add_argument("--task", metavar="TEXT", help="the task, instead of the default; the format and naming rules stay")
     g.add_argument("--examples", nargs="+", metavar="FILE", help="example .hdsl files or shipped heuristic names")
     add_output_flags(g)
     g.set_defaults(func=run, llm_func=_generate)
@@ -227,6 +227,15 @@ def _counts_line(counts: dict) -> str:
 # ------------------------------------------------------------------ prompt
 
 
+def _n(args) -> int | None:
+    """--n, or 5 for the default task; a custom --task without --n leaves the count to the task."""
+    from hdsl.runtime.llm.prompt import DEFAULT_N
+
+    if args.n is not None:
+        return args.n
+    return None if args.task else DEFAULT_N
+
+
 def _prompt(args, ui) -> int:
     from hdsl.runtime.llm.prompt import build_prompt
 
@@ -234,9 +243,10 @@ def _prompt(args, ui) -> int:
     bad = _check_examples(examples, ui)
     if bad is not None:
         return bad
-    text = build_prompt(task=args.task, n=args.n, examples=examples)
+    n = _n(args)
+    text = build_prompt(task=args.task, n=n, examples=examples)
     if ui.json:
-        ui.emit_json({"prompt": text, "n": args.n, "examples": [label for label, _ in examples], "chars": len(text)})
+        ui.emit_json({"prompt": text, "n": n, "examples": [label for label, _ in examples], "chars": len(text)})
     else:
         ui.out(text)
     return EXIT_OK
@@ -337,7 +347,8 @@ def _generate(args, ui) -> int:
     bad = _check_examples(examples, ui)
     if bad is not None:
         return bad
-    prompt = build_prompt(task=args.task, n=args.n, examples=examples)
+    n = _n(args)
+    prompt = build_prompt(task=args.task, n=n, examples=examples)
     stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
     ing = _ingester(args.out, f"{base_url} chat", args.model, extra=[("run", stamp)])
     log_path = Path(args.log) if args.log else Path(args.out) / f"generate-{stamp}.jsonl"
@@ -366,11 +377,11 @@ def _generate(args, ui) -> int:
     retry = RetryPolicy(retries=args.retries, base_delay=args.retry_delay)
     client = ChatClient(base_url, args.model, api_key=api_key, timeout=args.timeout, temperature=args.temperature,
                         retry=retry, on_event=on_event)
-    log({"event": "run-start", "base_url": base_url, "model": args.model, "n": args.n, "max_repairs": args.max_repairs,
+    log({"event": "run-start", "base_url": base_url, "model": args.model, "n": n, "max_repairs": args.max_repairs,
          "timeout": args.timeout, "temperature": args.temperature, "retries": args.retries, "out": args.out,
          "api_key_env": args.api_key_env, "key_given": bool(api_key), "prompt": prompt})
     try:
-        report = generate(client, ing, prompt, n=args.n, max_repairs=args.max_repairs, source=f"{base_url} chat", log=log)
+        report = generate(client, ing, prompt, n=n, max_repairs=args.max_repairs, source=f"{base_url} chat", log=log)
     except OSError as exc:
         log({"event": "run-end", "error": str(exc)})
         raise UsageError(f"{args.out}: cannot write: {exc.strerror or exc}") from None

@@ -113,10 +113,12 @@ def repair_message(o: Outcome) -> str:
     )
 
 
-def no_code_message(n: int) -> str:
+def no_code_message(n: int | None) -> str:
+    """The follow-up when an answer has no code; n None: the count is the task's."""
+    many = f"{n} of them" if n is not None else "as many as the task asks for"
     return (
         "I found no hdsl code in your reply. Please write the heuristics now: "
-        f"{n} of them, each in its own ```hdsl block starting with `heuristic NAME {{`."
+        f"{many}, each in its own ```hdsl block starting with `heuristic NAME {{`."
     )
 
 
@@ -129,7 +131,7 @@ def generate(
     ingester: Ingester,
     prompt: str,
     *,
-    n: int,
+    n: int | None,
     max_repairs: int,
     source: str,
     log: Callable[[dict], None] = lambda e: None,

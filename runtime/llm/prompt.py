@@ -135,6 +135,10 @@ def language_reference() -> str:
         "",
         "Keywords (never usable as names): " + ", ".join(f"`{k}`" for k in _keywords(g)) + ".",
         "",
+        "Reserved names: a `param`, `let` or `draw` cannot be named after a keyword, a builtin, an "
+        "observation value, a constant or `it`. The builtin names are: " + ", ".join(f"`{n}`" for n in sorted(OPS)) + ". "
+        "So write `param turn: float ...`, not `param rotate: ...`, and `let top = ...`, not `let max = ...`.",
+        "",
         "### Types",
         "",
         "float, int (converts to float where needed), bool, vec2 (a 2-D vector; build one with "
@@ -212,6 +216,8 @@ def language_reference() -> str:
         "- `//` or `/* */` comments: comments start with `#`.",
         "- `==` on vectors, `*` between two vectors, fields on a set (`reds.pos`).",
         "- reading `reds`, `t` or `self.pos` in a `draw` (a draw is fixed at launch).",
+        "- a param, let or draw named after a builtin (`param rotate: ...`, `let sign = ...`, `draw limit = ...`): "
+        "builtin names are reserved; choose another name.",
     ]
     return "\n".join(lines)
 
@@ -241,15 +247,26 @@ def _keywords(g) -> list[str]:
 
 
 def default_task(n: int) -> str:
+    """The task when none is given: propose n new strategies."""
     return (
         f"Propose {n} new defender strategies for the blue team, different from the examples "
         "and from each other (for example: intercepting the attacker that will reach the target "
         "first, splitting the work by `self.slot`, guarding a ring, herding, sweeping, "
-        "cooperating through `mates`). Write each as one heuristic in its own ```hdsl block, "
-        "starting with a `#` comment that says what it does and what each param means. Give "
-        "each a new snake_case name (not one of the shipped heuristics: "
-        f"{', '.join(_shipped_names())}), give it 1-3 params with sensible ranges, and use only "
-        "the syntax, values, fields and builtins listed above."
+        "cooperating through `mates`)."
+    )
+
+
+def standing_instructions(n: int | None) -> str:
+    """What every answer must respect, whatever the task: the format, the naming, the
+    shipped names, the language. ``n``: how many heuristics to write (None: as many as
+    the task asks for)."""
+    count = f"Write {n} heuristic{'s' if n != 1 else ''}" if n is not None else "Write the heuristics the task asks for"
+    return (
+        f"{count}: each in its own ```hdsl block, starting with a `#` comment that says "
+        "what it does and what each param means. Give each a new snake_case name (not one of the shipped "
+        f"heuristics: {', '.join(_shipped_names())}), give it 1-3 params with sensible ranges, name no param, "
+        "let or draw after a builtin or keyword (see \"Reserved names\"), and use only the syntax, values, "
+        "fields and builtins listed above."
     )
 
 
@@ -276,8 +293,11 @@ def load_examples(names_or_paths: Sequence[str] | None = None) -> list[tuple[str
     return out
 
 
-def build_prompt(task: str | None = None, n: int = DEFAULT_N, examples: Sequence[tuple[str, str]] | None = None) -> str:
-    """The whole, self-contained prompt."""
+def build_prompt(task: str | None = None, n: int | None = DEFAULT_N, examples: Sequence[tuple[str, str]] | None = None) -> str:
+    """The whole, self-contained prompt. A custom ``task`` replaces the default task
+    (propose ``n`` strategies) but not the standing instructions (format, naming,
+    reserved and shipped names), which ask for ``n`` heuristics; ``n=None`` with a
+    task leaves the count to the task."""
     if examples is None:
         examples = load_examples()
     parts = [
@@ -293,5 +313,7 @@ def build_prompt(task: str | None = None, n: int = DEFAULT_N, examples: Sequence
     ]
     for label, text in examples:
         parts += [f"`{label}`:", "", "```hdsl", text.rstrip("\n"), "```", ""]
-    parts += ["## Your task", "", task if task else default_task(n), ""]
+    if not task and n is None:
+        n = DEFAULT_N
+    parts += ["## Your task", "", task if task else default_task(n), "", standing_instructions(n), ""]
     return "\n".join(parts)

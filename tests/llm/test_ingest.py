@@ -233,3 +233,19 @@ def test_every_recorded_response_extracts_something():
     for path in RESPONSES:
         assert extract(path.read_text()), path.name
     assert len(RESPONSES) >= 8
+
+
+def test_cli_ingest_table_is_readable_when_piped(tmp_path):
+    """Not a tty: every row on one line, paths whole (no wrapping at 80 columns)."""
+    import subprocess
+    import sys
+
+    src = next(p for p in RESPONSES if p.stem == "gpt4o_style")
+    out = tmp_path / "a_rather_long_directory_name_for_accepted_candidates" / "and_another_level"
+    p = subprocess.run([sys.executable, "-m", "hdsl", "llm", "ingest", str(src), "--out", str(out)],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    for name in ("first_arrival_intercept", "slot_split_pursuit", "inner_ring_guard", "threat_pressure_weave"):
+        path = str(out / f"{name}.hdsl")
+        assert len(path) > 80
+        assert any(path in line for line in p.stdout.splitlines()), f"{path} is not whole on one line:\n{p.stdout}"

@@ -129,8 +129,39 @@ def test_cli_prompt_custom_task_and_examples(capsys, tmp_path):
     data = json.loads(capsys.readouterr().out)
     assert data["examples"] == ["circle", "mine.hdsl"]
     assert "heuristic mine_guard" in data["prompt"] and "heuristic circle" in data["prompt"]
-    assert data["prompt"].rstrip().endswith("Write ONE heuristic.")
+    task = data["prompt"].split("## Your task", 1)[1]
+    assert task.lstrip().startswith("Write ONE heuristic.") and "Propose" not in task
+    # a custom task keeps the standing instructions: format, naming, reserved and shipped names
+    assert "Write the heuristics the task asks for: each in its own ```hdsl block" in task
+    assert "snake_case" in task and "Reserved names" in task and "threat_weighted_positioning" in task
+    assert data["n"] is None
     assert "heuristic chase {" not in data["prompt"]
+
+
+def test_a_custom_task_honours_n(capsys):
+    assert main(["llm", "prompt", "--task", "Guard the target closely.", "--n", "3", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    task = data["prompt"].split("## Your task", 1)[1]
+    assert data["n"] == 3 and "Guard the target closely." in task and "Write 3 heuristics: each in its own" in task
+
+
+def test_the_prompt_states_the_reserved_names(prompt):
+    from hdsl.dsl.ops import OPS
+
+    reserved = prompt[prompt.index("Reserved names"):].split("\n", 1)[0]
+    for name in ("rotate", "limit", "sign", "rank", "count", "min", "max"):
+        assert f"`{name}`" in reserved
+    assert all(f"`{name}`" in reserved for name in OPS)
+    assert "named after a builtin" in prompt.split("### Common mistakes", 1)[1]
+
+
+def test_a_builtin_named_param_gets_one_diagnostic_with_the_right_fix():
+    text = ("heuristic swing {\n    param rotate: float in -1.0..1.0 = 0.3\n"
+            "    seek self.pos + rotate(target - self.pos, rotate)\n}\n")
+    _, diags = check_source(text, "m.hdsl")
+    assert [(d.span.line, d.code) for d in diags] == [(2, "redefinition")]
+    assert "cannot be used as a param name" in diags[0].message and "rename the param" in diags[0].notes[0]
+    assert not any("call it as" in d.message for d in diags)
 
 
 def test_cli_prompt_bad_examples(capsys, tmp_path):
