@@ -6,7 +6,7 @@ g_i = (heuristic H_i, warehouse W_i, parameters P_i) -- here `hid[i]`,
 maps each gene into the parameter's declared range: a float gene u in [0, 1]
 linearly, an int gene g by g mod (hi - lo + 1)).
 
-A full chromosome also carries its allocation (DESIGN.md §6, the hierarchy):
+A full chromosome also carries its allocation (the team's hierarchy: sub-teams, each given a group of reds):
 `squad[i]` is the sub-team of blue i, and `group_sizes[s]` is how many reds
 sub-team s is given (they sum to the number of reds R). A Stage 1 chromosome is
 one sub-team holding all the reds: squad = 0, group_sizes = [R].
