@@ -21,15 +21,16 @@ from pathlib import Path
 
 VARIANTS = {
     # the paper: n and w_obs over every round, the Stage 1 prior once, full-rate credit, fresh samples, DP on held-out P
-    "paper": {},
+    "paper": {"proposal": "sample"},
     # before this change: this round's evidence shrunk toward the last estimate, per-group credit, DP on refined cells
-    "legacy": {"refinement": "per_round", "attribution": "share", "dp_input": "refined"},
-    "share": {"attribution": "share"},
-    "refined_dp": {"dp_input": "refined", "attribution": "share"},
-    "evaluations": {"count": "evaluations", "prior_k": 4.0},
+    "legacy": {"refinement": "per_round", "attribution": "share", "dp_input": "refined", "proposal": "sample"},
+    "share": {"attribution": "share", "proposal": "sample"},
+    "refined_dp": {"dp_input": "refined", "attribution": "share", "proposal": "sample"},
+    "evaluations": {"count": "evaluations", "prior_k": 4.0, "proposal": "sample"},
     "swap": {"proposal": "swap"},
+    "mutate": {"proposal": "mutate"},
     # a control: the same rounds and elites, but the weights never move from Stage 1's
-    "no_refinement": {"prior_k": 1e12},
+    "no_refinement": {"prior_k": 1e12, "proposal": "sample"},
 }
 
 

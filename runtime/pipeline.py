@@ -41,7 +41,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from hdsl.runtime import dp, ga
-from hdsl.runtime.chromosome import Chromosome, random_population
+from hdsl.runtime.chromosome import INT_GENE_SPAN, Chromosome, random_population
 from hdsl.runtime.runconfig import GAConfig, RunConfig
 from hdsl.runtime.stage1 import Evaluator, evolve, smoothed, take, wilson
 from hdsl.runtime.storage import StorageError, read_arrays, read_json, write_arrays, write_json
@@ -156,18 +156,53 @@ def assemble(rng: np.random.Generator, allocation: dp.Allocation, libs: dict, n_
     return arrays, used
 
 
-def swap_one_group(rng: np.random.Generator, parent: "Candidate", libs: dict, n_groups_max: int):
-    """A copy of `parent` (mode "sub") with one group's sub-chromosome replaced by another member of its
-    cell's library, drawn in proportion to the refined weights (the same member again only when it is the only one)."""
-    groups = tuple((r, b) for r, b, _ in parent.used)
-    fixed = {gi: j for gi, (_, _, j) in enumerate(parent.used)}
-    gi = int(rng.integers(len(groups)))
-    lib, old = libs[groups[gi]], fixed[gi]
+def swap_one_group(rng: np.random.Generator, parent: "Candidate", libs: dict, n_groups_max: int = 0):
+    """A copy of `parent` with one group's sub-chromosome replaced by another member of its cell's
+    library, drawn in proportion to the refined weights (the same member again only when it is the only one)."""
+    gi = int(rng.integers(len(parent.used)))
+    r, b, old = parent.used[gi]
+    lib = libs[(r, b)]
     w = lib.w.copy()
-    if len(w) > 1:
+    if len(w) > 1 and old >= 0:
         w[old] = 0.0
-    fixed[gi] = int(rng.choice(len(w), p=w / w.sum())) if w.sum() > 0 else old
-    return assemble(rng, dp.Allocation(groups, 0.0), libs, n_groups_max, "sub", fixed)
+    j = int(rng.choice(len(w), p=w / w.sum())) if w.sum() > 0 else max(old, 0)
+    arrays = {f: np.array(v, copy=True) for f, v in parent.arrays.items()}
+    slots = np.flatnonzero(arrays["squad"] == gi)
+    arrays["hid"][slots] = lib.hid[j]
+    arrays["warehouse"][slots] = lib.warehouse[j]
+    arrays["igenes"][slots] = lib.igenes[j]
+    arrays["fgenes"][slots] = lib.fgenes[j]
+    used = list(parent.used)
+    used[gi] = (r, b, j)
+    return arrays, used
+
+
+def mutate_one_group(rng: np.random.Generator, parent: "Candidate", params) -> tuple[dict, list]:
+    """A copy of `parent` with the agent genes of one group mutated as the GA mutates (each field resampled with
+    probability params.mutation, at least one): the group no longer is a library member, so its entry in
+    `used` becomes (r, b, -1) and earns no credit."""
+    gi = int(rng.integers(len(parent.used)))
+    r, b, _ = parent.used[gi]
+    arrays = {f: np.array(v, copy=True) for f, v in parent.arrays.items()}
+    slots = np.flatnonzero(arrays["squad"] == gi)
+    fields = [("hid", lambda: rng.integers(0, params.n_heuristics)), ("warehouse", lambda: rng.integers(0, params.n_warehouses))]
+    sites = [(f, s, None) for f, _ in fields for s in slots]
+    sites += [("igenes", s, k) for s in slots for k in range(arrays["igenes"].shape[-1])]
+    sites += [("fgenes", s, k) for s in slots for k in range(arrays["fgenes"].shape[-1])]
+    hit = rng.random(len(sites)) < params.mutation
+    if not hit.any():
+        hit[int(rng.integers(len(sites)))] = True
+    fresh = {"hid": lambda: rng.integers(0, params.n_heuristics), "warehouse": lambda: rng.integers(0, params.n_warehouses),
+             "igenes": lambda: rng.integers(0, INT_GENE_SPAN), "fgenes": lambda: rng.random()}
+    for (f, slot, k), h in zip(sites, hit):
+        if h:
+            if k is None:
+                arrays[f][slot] = fresh[f]()
+            else:
+                arrays[f][slot, k] = fresh[f]()
+    used = list(parent.used)
+    used[gi] = (r, b, -1)
+    return arrays, used
 
 
 def stack_arrays(items: list[dict], n_reds: int) -> Chromosome:
@@ -200,6 +235,8 @@ def refine(libs: dict, used_per_chrom: list[list[tuple[int, int, int]]], n_group
         rate = float(w) / episodes
         credit = rate ** (1.0 / max(1, g)) if attribution == "share" else rate
         for member in set(used):
+            if member[2] < 0:  # a mutated group: not a library member
+                continue
             a = acc.setdefault(member, [0.0, 0.0])
             a[0] += credit * unit
             a[1] += unit
@@ -409,6 +446,7 @@ def run_scenario(cfg: RunConfig, table, evaluator: Evaluator, libs_stage1: dict,
     pool: dict[bytes, Candidate] = state["pool"]
     rounds_log = state["log"]
     allocs0 = dp.solve(p_dp, reds, blues, k=k_max, b_max=b_max, top=pc.allocations)
+    ga_params = ga.GAParams(mutation=cfg.ga.mutation, n_heuristics=len(table.names), n_warehouses=len(cfg.sim.warehouses))
     for rnd in range(state["rounds_done"], pc.rounds):
         rng = np.random.default_rng([cfg.seed, reds, blues, rnd])
         if rnd > 0 and pc.dp_input == "refined":
@@ -421,10 +459,14 @@ def run_scenario(cfg: RunConfig, table, evaluator: Evaluator, libs_stage1: dict,
         elites = [cands[i] for i in np.argsort(-np.asarray(est), kind="stable")[:n_elite]]
         members = [(e.arrays, e.used) for e in elites]  # elites are re-evaluated
         n_fresh = pc.population - len(elites)
-        n_swap = n_fresh // 2 if (rnd > 0 and pc.proposal == "swap" and pc.sampling == "sub" and elites) else 0
+        local = rnd > 0 and pc.proposal in ("swap", "mutate") and pc.sampling == "sub" and elites
+        n_swap = (n_fresh // 2 if pc.proposal == "swap" else n_fresh // 3) if local else 0
+        n_mut = n_fresh // 3 if local and pc.proposal == "mutate" else 0
         for i in range(n_swap):
-            members.append(swap_one_group(rng, elites[i % len(elites)], libs, n_groups_max))
-        for i in range(n_fresh - n_swap):
+            members.append(swap_one_group(rng, elites[i % len(elites)], libs))
+        for i in range(n_mut):
+            members.append(mutate_one_group(rng, elites[i % len(elites)], ga_params))
+        for i in range(n_fresh - n_swap - n_mut):
             members.append(assemble(rng, allocs[i % len(allocs)], libs, n_groups_max, pc.sampling))
         pop = stack_arrays([m[0] for m in members], reds)
         wins = evaluator.wins(jax.random.fold_in(keys["rounds"], rnd), pop, pc.episodes)
@@ -443,7 +485,7 @@ def run_scenario(cfg: RunConfig, table, evaluator: Evaluator, libs_stage1: dict,
             "round": rnd, "best": float(rates.max()), "top10": float(np.sort(rates)[::-1][: n_top(len(rates))].mean()),
             "mean": float(rates.mean()), "episodes": (rnd + 1) * pc.population * pc.episodes,
             "allocations": [{"value": a.value, "groups": [list(g) for g in a.groups]} for a in allocs],
-            "updated_members": len(updates), "swaps": n_swap, "distinct_so_far": len(pool),
+            "updated_members": len(updates), "swaps": n_swap, "mutants": n_mut, "distinct_so_far": len(pool),
         })
         _save_rounds(out / "rounds.npz", pool, libs, rounds_log, rnd + 1, digest)
         if progress:
@@ -587,4 +629,4 @@ def run_pipeline(cfg: RunConfig, table, red_table, run_dir: Path, progress=None)
 
 __all__ = ["COMPARISONS", "Candidate", "Library", "METHODS", "assemble", "cell_table", "compare", "heldout", "load_libraries",
            "load_ptable", "n_top", "ordering_holds", "paired_interval", "refine", "run_pipeline", "run_scenario",
-           "scenario_blues", "select", "stage1_episodes", "swap_one_group"]
+           "scenario_blues", "select", "stage1_episodes", "swap_one_group", "mutate_one_group"]

@@ -8,7 +8,8 @@ from hypothesis import strategies as st
 
 from hdsl.runtime import dp
 from hdsl.runtime.pipeline import (Candidate, Library, assemble, cell_table, compare, ordering_holds, paired_interval,
-                                   refine, scenario_blues, select, shrunk_rates, swap_one_group, validation_budget)
+                                   mutate_one_group, refine, scenario_blues, select, shrunk_rates, swap_one_group,
+                                   validation_budget)
 from hdsl.runtime.runconfig import coverable
 
 
@@ -67,6 +68,28 @@ def test_a_swap_replaces_exactly_one_group(libs):
         assert child["group_sizes"].tolist() == arrays["group_sizes"].tolist()
         gi = changed.index(True)
         assert child_used[gi][2] == (2 if gi == 0 else 1)
+
+
+def test_a_mutant_changes_one_group_and_earns_its_members_no_credit(libs):
+    from hdsl.runtime.ga import GAParams
+
+    arrays, used = assemble(np.random.default_rng(0), dp.Allocation(((3, 4), (2, 3)), 0.2), libs, 5, "sub")
+    parent = Candidate(arrays, used)
+    params = GAParams(mutation=0.3, n_heuristics=11, n_warehouses=5)
+    for seed in range(10):
+        child, child_used = mutate_one_group(np.random.default_rng(seed), parent, params)
+        gi = [u[2] for u in child_used].index(-1)
+        inside = child["squad"] == gi
+        diff = np.zeros(len(inside), bool)
+        for f in ("hid", "warehouse", "igenes", "fgenes"):
+            d = np.asarray(child[f] != arrays[f])
+            diff |= d.reshape(len(inside), -1).any(axis=1)
+        assert diff.any() and not diff[~inside].any()  # something changed, and only in that group
+        assert child_used[1 - gi] == used[1 - gi]
+    before = {c: lib.w.copy() for c, lib in libs.items()}
+    refine(libs, [child_used], [2], np.array([32]), 32, prior_k=200.0, attribution="full")
+    r, b, _ = used[gi]
+    np.testing.assert_array_equal(libs[(r, b)].w, before[(r, b)])  # the mutated group's cell: untouched
 
 
 def test_the_papers_refinement_accumulates_and_takes_the_prior_once(libs):
