@@ -70,25 +70,14 @@ def draw_sites(programs: list[CheckedProgram]) -> int:
     for cp in programs:
         for d in cp.program.decls:
             if isinstance(d, A.Draw):
-                stack = [d.expr]
-                while stack:
-                    node = stack.pop()
-                    if id(node) in cp.sites:
-                        top = max(top, cp.sites[id(node)])
-                    stack.extend(A.children(node))
+                top = max([top] + [cp.sites[id(node)] for node in A.walk(d.expr) if id(node) in cp.sites])
     return top + 1
 
 
 def _has_random(e, random_calls: set) -> bool:
-    from hdsl.dsl.ast import children
+    from hdsl.dsl.ast import walk
 
-    stack = [e]
-    while stack:
-        node = stack.pop()
-        if id(node) in random_calls:
-            return True
-        stack.extend(children(node))
-    return False
+    return any(id(node) in random_calls for node in walk(e))
 
 
 def module_source(programs: list[CheckedProgram]) -> str:

@@ -202,6 +202,31 @@ class Module:
     end_comments: tuple[str, ...] = ()  # comments after the last program
 
 
+class Visitor:
+    """One traversal for every pass over the tree (after jinja's ``visitor.py``):
+    ``visit(node, ...)`` calls ``visit_<ClassName>(node, ...)``, e.g. ``visit_Binary``,
+    or ``generic_visit`` when the subclass has no method for that class. Passes
+    subclass it instead of writing an ``isinstance`` ladder per pass."""
+
+    def visit(self, node, *args, **kwargs):
+        method = getattr(self, "visit_" + type(node).__name__, None)
+        if method is None:
+            return self.generic_visit(node, *args, **kwargs)
+        return method(node, *args, **kwargs)
+
+    def generic_visit(self, node, *args, **kwargs):
+        raise TypeError(f"{type(self).__name__} cannot visit {type(node).__name__}: {node!r}")
+
+
+def walk(node):
+    """Every expression node under (and including) ``node``, parents before children."""
+    stack = [node]
+    while stack:
+        n = stack.pop()
+        yield n
+        stack.extend(reversed(children(n)))
+
+
 def children(node) -> tuple:
     """The direct sub-expressions of an expression node, in source order."""
     if isinstance(node, Field):

@@ -56,7 +56,7 @@ class CheckedModule:
 _BIND_PARAM, _BIND_DRAW, _BIND_LET, _BIND_OBS, _BIND_CONST = "param", "draw", "let", "observation", "constant"
 
 
-class _Checker:
+class _Checker(A.Visitor):
     def __init__(self, path: str):
         self.path = path
         self.diags: list[Diagnostic] = []
@@ -156,60 +156,68 @@ class _Checker:
         return t
 
     def _expr(self, e) -> T:
-        if isinstance(e, A.Num):
-            if e.is_int and abs(e.value) > 2**31 - 1:
-                self.error(e.span, f"integer literal {e.value} does not fit in 32 bits", "literal")
-                return T.ERROR
-            if not e.is_int and abs(e.value) > 1e30:
-                self.error(e.span, "float literal is too large (the limit is 1e30)", "literal")
-                return T.ERROR
-            return T.INT if e.is_int else T.FLOAT
-        if isinstance(e, A.Bool):
-            return T.BOOL
-        if isinstance(e, A.Name):
-            return self.name(e)
-        if isinstance(e, A.Field):
-            return self.field(e)
-        if isinstance(e, A.Call):
-            return self.call(e)
-        if isinstance(e, A.Unary):
-            t = self.expr(e.operand)
-            if t == T.ERROR:
-                return T.ERROR
-            for operand, result in UNARY_SIGS[e.op.value]:  # an exact match first: -1 is an int
-                if t == operand:
-                    return result
-            for operand, result in UNARY_SIGS[e.op.value]:
-                if assignable(t, operand):
-                    return result
-            self.error(e.span, f"operator '{e.op.value}' does not apply to {t}", "operator")
+        return self.visit(e)  # visit_<node class> below; A.Visitor raises TypeError for a non-expression
+
+    def visit_Num(self, e: A.Num) -> T:
+        if e.is_int and abs(e.value) > 2**31 - 1:
+            self.error(e.span, f"integer literal {e.value} does not fit in 32 bits", "literal")
             return T.ERROR
-        if isinstance(e, A.Binary):
-            lt, rt = self.expr(e.left), self.expr(e.right)
-            if T.ERROR in (lt, rt):
-                return T.ERROR
-            for l, r, result in BINARY_SIGS[e.op.value]:
-                if lt == l and rt == r:
-                    return result
-            for l, r, result in BINARY_SIGS[e.op.value]:
-                if assignable(lt, l) and assignable(rt, r):
-                    return result
-            hint = ()
-            if e.op.value in ("==", "!=") and T.VEC2 in (lt, rt):
-                hint = ("compare vectors by distance, e.g. dist(a, b) < 1e-3",)
-            if e.op.value == "*" and lt == rt == T.VEC2:
-                hint = ("for the dot product use dot(a, b)",)
-            self.error(e.span, f"operator '{e.op.value}' does not apply to {lt} and {rt}", "operator", *hint)
+        if not e.is_int and abs(e.value) > 1e30:
+            self.error(e.span, "float literal is too large (the limit is 1e30)", "literal")
             return T.ERROR
-        if isinstance(e, A.If):
-            self.expect(e.cond, T.BOOL, "the condition of if must be a bool")
-            a, b = self.expr(e.then), self.expr(e.else_)
-            u = unify(a, b)
-            if u is None:
-                self.error(e.span, f"the branches of if have different types: {a} and {b}", "type")
-                return T.ERROR
-            return u
-        raise TypeError(f"not an expression: {e!r}")  # pragma: no cover - the parser builds only the above
+        return T.INT if e.is_int else T.FLOAT
+
+    def visit_Bool(self, e: A.Bool) -> T:
+        return T.BOOL
+
+    def visit_Name(self, e: A.Name) -> T:
+        return self.name(e)
+
+    def visit_Field(self, e: A.Field) -> T:
+        return self.field(e)
+
+    def visit_Call(self, e: A.Call) -> T:
+        return self.call(e)
+
+    def visit_Unary(self, e: A.Unary) -> T:
+        t = self.expr(e.operand)
+        if t == T.ERROR:
+            return T.ERROR
+        for operand, result in UNARY_SIGS[e.op.value]:  # an exact match first: -1 is an int
+            if t == operand:
+                return result
+        for operand, result in UNARY_SIGS[e.op.value]:
+            if assignable(t, operand):
+                return result
+        self.error(e.span, f"operator '{e.op.value}' does not apply to {t}", "operator")
+        return T.ERROR
+
+    def visit_Binary(self, e: A.Binary) -> T:
+        lt, rt = self.expr(e.left), self.expr(e.right)
+        if T.ERROR in (lt, rt):
+            return T.ERROR
+        for l, r, result in BINARY_SIGS[e.op.value]:
+            if lt == l and rt == r:
+                return result
+        for l, r, result in BINARY_SIGS[e.op.value]:
+            if assignable(lt, l) and assignable(rt, r):
+                return result
+        hint = ()
+        if e.op.value in ("==", "!=") and T.VEC2 in (lt, rt):
+            hint = ("compare vectors by distance, e.g. dist(a, b) < 1e-3",)
+        if e.op.value == "*" and lt == rt == T.VEC2:
+            hint = ("for the dot product use dot(a, b)",)
+        self.error(e.span, f"operator '{e.op.value}' does not apply to {lt} and {rt}", "operator", *hint)
+        return T.ERROR
+
+    def visit_If(self, e: A.If) -> T:
+        self.expect(e.cond, T.BOOL, "the condition of if must be a bool")
+        a, b = self.expr(e.then), self.expr(e.else_)
+        u = unify(a, b)
+        if u is None:
+            self.error(e.span, f"the branches of if have different types: {a} and {b}", "type")
+            return T.ERROR
+        return u
 
     def name(self, e: A.Name) -> T:
         if e.id == "it":

@@ -45,50 +45,64 @@ def expr(e, min_level: int = 0) -> str:
     return text
 
 
-def _expr(e) -> str:
-    if isinstance(e, A.Num):
+class _Printer(A.Visitor):
+    """Canonical text of expressions and statements, one method per node class."""
+
+    def visit_Num(self, e: A.Num) -> str:
         return number(e)
-    if isinstance(e, A.Bool):
+
+    def visit_Bool(self, e: A.Bool) -> str:
         return "true" if e.value else "false"
-    if isinstance(e, A.Name):
+
+    def visit_Name(self, e: A.Name) -> str:
         return e.id
-    if isinstance(e, A.Field):
+
+    def visit_Field(self, e: A.Field) -> str:
         return f"{expr(e.obj, _POSTFIX)}.{e.name}"
-    if isinstance(e, A.Call):
+
+    def visit_Call(self, e: A.Call) -> str:
         return f"{e.func}({', '.join(expr(a) for a in e.args)})"
-    if isinstance(e, A.Unary):
+
+    def visit_Unary(self, e: A.Unary) -> str:
         if e.op is A.UnOp.NOT:
             return f"not {expr(e.operand, _NOT)}"
         return f"-{expr(e.operand, _UNARY)}"
-    if isinstance(e, A.Binary):
+
+    def visit_Binary(self, e: A.Binary) -> str:
         lvl = _BIN_LEVEL[e.op]
         if lvl == _CMP:  # non-associative: both sides one level tighter
             return f"{expr(e.left, _SUM)} {e.op.value} {expr(e.right, _SUM)}"
         return f"{expr(e.left, lvl)} {e.op.value} {expr(e.right, lvl + 1)}"
-    if isinstance(e, A.If):
+
+    def visit_If(self, e: A.If) -> str:
         return f"if {expr(e.cond)} then {expr(e.then)} else {expr(e.else_)}"
-    raise TypeError(f"not an expression: {e!r}")
+
+    def visit_Param(self, s: A.Param) -> str:
+        return f"param {s.name}: {s.type} in {number(s.lo)}..{number(s.hi)} = {number(s.default)}"
+
+    def visit_Draw(self, s: A.Draw) -> str:
+        return f"draw {s.name} = {expr(s.expr)}"
+
+    def visit_Let(self, s: A.Let) -> str:
+        return f"let {s.name} = {expr(s.expr)}"
+
+    def visit_Seek(self, s: A.Seek) -> str:
+        return f"seek {expr(s.point)}"
+
+    def visit_Move(self, s: A.Move) -> str:
+        return f"move {expr(s.velocity)}"
+
+    def visit_Steer(self, s: A.Steer) -> str:
+        return f"steer {expr(s.turn)}, {expr(s.accel)}"
+
+
+_PRINTER = _Printer()
+_expr = _stmt = _PRINTER.visit
 
 
 def _comment(text: str) -> str:
     """Comments keep their text exactly (what follows '#', trailing blanks dropped)."""
     return "#" + text
-
-
-def _stmt(s) -> str:
-    if isinstance(s, A.Param):
-        return f"param {s.name}: {s.type} in {number(s.lo)}..{number(s.hi)} = {number(s.default)}"
-    if isinstance(s, A.Draw):
-        return f"draw {s.name} = {expr(s.expr)}"
-    if isinstance(s, A.Let):
-        return f"let {s.name} = {expr(s.expr)}"
-    if isinstance(s, A.Seek):
-        return f"seek {expr(s.point)}"
-    if isinstance(s, A.Move):
-        return f"move {expr(s.velocity)}"
-    if isinstance(s, A.Steer):
-        return f"steer {expr(s.turn)}, {expr(s.accel)}"
-    raise TypeError(f"not a statement: {s!r}")
 
 
 def _with_comments(lines: list[str], node, text: str, indent: str) -> None:
