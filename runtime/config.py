@@ -246,6 +246,25 @@ def config_from_mapping(data: Mapping[str, Any], *, source: str = "<config>", se
         raise ConfigError("\n".join(lines)) from None
 
 
+def read_toml(path: str | PathLike[str]) -> dict:
+    """A TOML file as a dict; a missing, unreadable or invalid file raises ConfigError
+    naming it. The one reader of config files (the run config uses it too)."""
+    name = str(path)
+    try:
+        with open(path, "rb") as f:
+            return tomllib.load(f)
+    except FileNotFoundError:
+        raise ConfigError(f"{name}: no such file") from None
+    except IsADirectoryError:
+        raise ConfigError(f"{name}: is a directory, not a TOML file") from None
+    except OSError as exc:
+        raise ConfigError(f"{name}: cannot read: {exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{name}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{name}: invalid TOML: {exc}") from None
+
+
 def load_config(path: str | PathLike[str], *, section: str = "sim") -> SimConfig:
     """Read the `[sim]` table of a TOML file into a SimConfig.
 
@@ -253,15 +272,7 @@ def load_config(path: str | PathLike[str], *, section: str = "sim") -> SimConfig
     components), unless simulator fields sit at the top level by mistake, which is
     an error. Unreadable files, TOML syntax errors and invalid values raise ConfigError."""
     name = str(path)
-    try:
-        with open(path, "rb") as f:
-            data = tomllib.load(f)
-    except FileNotFoundError:
-        raise ConfigError(f"{name}: no such file") from None
-    except OSError as exc:
-        raise ConfigError(f"{name}: cannot read: {exc.strerror or exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{name}: invalid TOML: {exc}") from None
+    data = read_toml(path)
     if section not in data:
         stray = sorted(set(data) & set(SimConfig.model_fields))
         if stray:

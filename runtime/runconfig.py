@@ -20,7 +20,7 @@ from typing import Any, Literal, Mapping, Sequence
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from hdsl.runtime.config import ConfigError, SimConfig, reject_bools
+from hdsl.runtime.config import ConfigError, SimConfig, read_toml, reject_bools
 
 PRESETS = ("quick", "grid", "paper")
 
@@ -198,15 +198,7 @@ def _apply(data: dict, path: list[str], value, item: str) -> None:
 
 
 def _read_toml(path: str) -> dict:
-    try:
-        with open(path, "rb") as fh:
-            return tomllib.load(fh)
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: no such file") from None
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read: {exc.strerror or exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: invalid TOML: {exc}") from None
+    return read_toml(path)  # runtime/config.py: the one reader of TOML files, errors naming the file
 
 
 def load_run_config(preset: str | None = "quick", path: str | None = None, overrides: Sequence[str] = (), seed: int | None = None) -> RunConfig:

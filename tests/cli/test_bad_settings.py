@@ -200,3 +200,21 @@ def test_known_bad_settings(no_run, item):
         assert code == 2 and "Traceback" not in err.getvalue(), err.getvalue()
         assert not out.exists()
         assert _names_setting(err.getvalue(), name, item) or name.startswith("nosuch") or name == "pipeline.ratios", err.getvalue()
+
+
+@pytest.mark.parametrize("content, words", [
+    (b"\xff\xfe[sim]\n", "not UTF-8"), (b"[ga\npopulation = 4\n", "invalid TOML"), (b"[ga]\npopulation = 1\n", "ga.population"),
+    (None, "is a directory"),
+])
+def test_a_bad_config_file_is_refused(no_run, tmp_path, content, words):
+    path = tmp_path / "run.toml"
+    if content is None:
+        path.mkdir()
+    else:
+        path.write_bytes(content)
+    out = tmp_path / "run"
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        code = main(["evolve", "--config", str(path), "--out", str(out)])
+    assert code == 2 and words in err.getvalue() and str(path) in err.getvalue(), err.getvalue()
+    assert "Traceback" not in err.getvalue() and not out.exists()
