@@ -9,13 +9,22 @@ engagement model, side by side in one run.
 A scenario RxB is R reds (the sinusoid attacker) against B blues (random
 chromosomes over the heuristic table, one sub-team). The simulators:
 
-  oo           bench/oo_sim.py: object-oriented Python, one episode at a time, a
-               class per heuristic (the reference interpreter) per agent per step.
-               Its rate does not depend on the batch, so it is timed on a few
-               episodes (a time budget per scenario, --oo-seconds) and the same
-               measurement serves every batch size of the scenario.
+  oo           bench/paper_oo.py: the paper-style baseline, hand-written object-
+               oriented Python, one episode at a time, a class per heuristic
+               (BlueHeuristicAbstract subclasses) whose get_action(agent, obs)
+               runs per agent per step. Its rate does not depend on the batch, so
+               it is timed on a few episodes (a time budget per scenario,
+               --oo-seconds) and the same measurement serves every batch size.
+  oo_interpreted  bench/oo_sim.py: the same object-oriented loop with each
+               heuristic run by the reference interpreter (the differential
+               tests' oracle), timed the same way.
   numpy        bench/numpy_sim.py: vectorised NumPy over (episodes, agents), the
-               11 heuristics written by hand, agents grouped by heuristic.
+               11 heuristics written by hand, agents grouped by heuristic, in
+               this process: one core.
+  numpy_all_cores  the same on every core: one process per core
+               (multiprocessing, spawned and warmed up before the clock starts),
+               the episodes split evenly between them; rate = all their
+               agent-steps / the wall-clock of the whole batch.
   hdsl         runtime.sim.evaluate_population with the compiled table of all 11
                shipped heuristics, random chromosomes: the pool's batch-last step
                with the grouped dispatch (each program run only on the agents
@@ -37,6 +46,18 @@ is agent_steps / wall-clock seconds. Every simulator runs its own episodes;
 their mean lengths and win rates are printed and agree within sampling noise
 (hdsl's 64 teams share their episodes, common random numbers, so its numbers
 rest on fewer distinct launches than numpy's independent episodes).
+
+Ratios: ratio_vs_oo = hdsl / oo, ratio_vs_numpy = hdsl / numpy_all_cores (all
+cores on both sides), ratio_vs_numpy_per_core = hdsl_1dev / numpy (one core on
+both sides). NumPy fairly: where OPENBLAS_CORETYPE / OPENBLAS_L2_SIZE are set
+on this machine (see the environment notes), unset both in the benchmark's
+command only (`env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE python bench/sim.py
+...`); the JSON records them.
+
+--sweep: team sizes R = 5, 10, 20, 30, 50, 100 with B = 1.5 R (--sweep-episodes
+each), hdsl on all devices with the full table and with `straight` alone (a
+program that reads no set), and numpy on one core; writes the JSON and a PNG of
+the cost per agent-step against team size (--out, default bench/sweep.*).
 
 --chunk is evaluate_population's pool size over all devices (default 512, the
 product's default; each device gets chunk / devices slots). The pool's tail
@@ -158,6 +179,58 @@ def measure_peak() -> dict:
 
 
 # ---------------------------------------------------------------- the simulators
+
+
+def time_paper_oo(names, config, n_reds, n_blues, pop, seconds: float, seed: int) -> dict:
+    import paper_oo
+
+    chroms = [take(pop, i % pop.hid.shape[0]) for i in range(64)] * 1000
+    outcomes, agent_steps, wall = paper_oo.run_episodes(chroms, config, names, seed=seed, max_seconds=seconds)
+    return {"agent_steps": agent_steps, "seconds": wall, "episodes": len(outcomes),
+            "partial_episode": agent_steps > sum(o["steps"] for o in outcomes) * (n_reds + n_blues),
+            "rate": agent_steps / wall,
+            "mean_steps": float(np.mean([o["steps"] for o in outcomes])) if outcomes else None}
+
+
+def _numpy_worker_init(bench_dir):
+    sys.path.insert(0, bench_dir)
+
+
+def _numpy_worker(job):
+    """One process's share of numpy_all_cores: (chromosomes, episodes, seed) -> (agent-step count, steps)."""
+    import numpy_sim
+
+    config, chroms, n_episodes, seed, n_agents = job
+    out = numpy_sim.NumpySim(config).run(chroms, n_episodes, seed=seed)
+    return int(out.steps.sum()) * n_agents, out.steps, out.win
+
+
+class NumpyPool:
+    """One worker process per core, spawned (JAX runs in this process: no fork) and
+    warmed up before any clock starts."""
+
+    def __init__(self, processes: int):
+        import multiprocessing as mp
+
+        self.processes = processes
+        self.pool = mp.get_context("spawn").Pool(processes, initializer=_numpy_worker_init,
+                                                 initargs=(str(Path(__file__).resolve().parent),))
+
+    def run(self, config, n_reds, n_blues, pop, n_episodes: int, seed: int) -> dict:
+        chroms = per_episode(pop, n_episodes)
+        parts = np.array_split(np.arange(n_episodes), self.processes)
+        jobs = [(config, take(chroms, idx), len(idx), seed + 7919 * w, n_reds + n_blues)
+                for w, idx in enumerate(parts) if len(idx)]
+        t0 = time.perf_counter()
+        res = self.pool.map(_numpy_worker, jobs, chunksize=1)
+        wall = time.perf_counter() - t0
+        steps = np.concatenate([r[1] for r in res])
+        return {"agent_steps": sum(r[0] for r in res), "seconds": wall, "episodes": n_episodes,
+                "rate": sum(r[0] for r in res) / wall, "win_rate": float(np.concatenate([r[2] for r in res]).mean()),
+                "mean_steps": float(steps.mean()), "processes": len(jobs)}
+
+    def close(self):
+        self.pool.terminate()
 
 
 def time_oo(library, config, n_reds, n_blues, pop, seconds: float, seed: int) -> dict:
@@ -283,6 +356,12 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--breakdown", action="store_true",
                     help="also XLA's cost of the single-heuristic table and of each heuristic alone")
+    ap.add_argument("--numpy-processes", type=int, default=os.cpu_count() or 1,
+                    help="processes of numpy_all_cores (default: one per core)")
+    ap.add_argument("--sweep", action="store_true", help="agent-steps/s against team size (see above)")
+    ap.add_argument("--sweep-episodes", type=int, default=512)
+    ap.add_argument("--out", default=str(Path(__file__).resolve().parent / "sweep"),
+                    help="--sweep: path stem of the JSON and PNG written (default bench/sweep)")
     args = ap.parse_args(argv)
     if args.cpu_devices is not None and args.cpu_devices < 1:
         ap.error("--cpu-devices must be >= 1")
@@ -319,6 +398,11 @@ def main(argv=None) -> int:
     peak = measure_peak()
     log(f"  peak: {peak}")
 
+    if args.sweep:
+        return sweep(args, tables, blue, red, config, n_dev, load0, t_start)
+    numpy_pool = NumpyPool(args.numpy_processes)
+    numpy_pool.run(config, 2, 3, random_chromosomes(blue, 2, 3, 4, 0, config.n_warehouses), 8 * args.numpy_processes,
+                   0)  # warm-up: imports and first calls in every worker
     rows = []
     for scen in scenarios:
         n_reds, n_blues = (int(x) for x in scen.lower().split("x"))
@@ -326,14 +410,19 @@ def main(argv=None) -> int:
         pop = random_chromosomes(blue, n_reds, n_blues, args.chromosomes, args.seed + n_reds * 1000 + n_blues,
                                  config.n_warehouses)
         pop_single = random_chromosomes(single, n_reds, n_blues, args.chromosomes, args.seed + 7, config.n_warehouses)
-        log(f"[{scen}] oo: {oo_seconds:g} s budget ...")
-        oo = time_oo((blue, red), config, n_reds, n_blues, pop, oo_seconds, args.seed)
+        log(f"[{scen}] oo (paper-style, hand-written): {oo_seconds:g} s budget ...")
+        oo = time_paper_oo(blue.names, config, n_reds, n_blues, pop, oo_seconds, args.seed)
         log(f"  oo: {oo['rate']:.0f} agent-steps/s ({oo['episodes']} episodes"
             f"{' + part of one' if oo['partial_episode'] else ''} in {oo['seconds']:.1f} s)")
+        log(f"[{scen}] oo_interpreted: {oo_seconds:g} s budget ...")
+        ooi = time_oo((blue, red), config, n_reds, n_blues, pop, oo_seconds, args.seed)
+        log(f"  oo_interpreted: {ooi['rate']:.0f} agent-steps/s ({ooi['episodes']} episodes"
+            f"{' + part of one' if ooi['partial_episode'] else ''} in {ooi['seconds']:.1f} s)")
         log(f"[{scen}] XLA cost analysis ...")
         cost = step_cost(tables, config, n_reds, n_blues, pop)
         cost_single = step_cost(tables_single, config, n_reds, n_blues, pop_single) if args.breakdown else None
-        done: dict[str, dict[int, dict]] = {"numpy": {}, "hdsl": {}, "hdsl_1dev": {}, "hdsl_single": {}}
+        done: dict[str, dict[int, dict]] = {"numpy": {}, "numpy_all_cores": {}, "hdsl": {}, "hdsl_1dev": {},
+                                            "hdsl_single": {}}
 
         def measure(name, episodes, budget, floor, run, first_cap=None):
             prev = max(done[name].values(), key=lambda r: r["episodes"], default=None)
@@ -357,6 +446,8 @@ def main(argv=None) -> int:
             first = max(64, 1 << int(math.log2(max(1, 300_000 // (n_reds * n_blues)))))
             nm = measure("numpy", episodes, np_budget, min(64, episodes),
                          lambda e: time_numpy(config, n_reds, n_blues, pop, e, args.seed + 1), first_cap=first)
+            na = measure("numpy_all_cores", episodes, np_budget, min(64, episodes),
+                         lambda e: numpy_pool.run(config, n_reds, n_blues, pop, e, args.seed + 1), first_cap=first)
             hd = measure("hdsl", episodes, hdsl_budget, min(1024, episodes),
                          lambda e: time_hdsl(tables, config, n_reds, n_blues, pop, e, args.seed + 2, args.chunk))
             h1 = (measure("hdsl_1dev", episodes, hdsl_budget, min(1024, episodes),
@@ -369,22 +460,30 @@ def main(argv=None) -> int:
             row = {
                 "scenario": scen, "reds": n_reds, "blues": n_blues, "episodes": episodes,
                 "devices": n_dev,
-                "agent_steps_per_s": {"oo": round(oo["rate"], 1), "numpy": round(nm["rate"], 1),
+                "agent_steps_per_s": {"oo": round(oo["rate"], 1), "oo_interpreted": round(ooi["rate"], 1),
+                                      "numpy": round(nm["rate"], 1), "numpy_all_cores": round(na["rate"], 1),
                                       "hdsl": round(hd["rate"], 1), "hdsl_1dev": round(h1["rate"], 1),
                                       "hdsl_single": round(hs["rate"], 1)},
                 "ratio_vs_oo": round(hd["rate"] / oo["rate"], 2),
-                "ratio_vs_numpy": round(hd["rate"] / nm["rate"], 3),
-                "ratio_vs_numpy_1dev": round(h1["rate"] / nm["rate"], 3),
+                "ratio_vs_oo_interpreted": round(hd["rate"] / ooi["rate"], 2),
+                "ratio_vs_numpy": round(hd["rate"] / na["rate"], 3),
+                "ratio_vs_numpy_per_core": round(h1["rate"] / nm["rate"], 3),
+                "numpy_processes": na.get("processes"),
+                "openblas_env": {k: os.environ.get(k) for k in ("OPENBLAS_CORETYPE", "OPENBLAS_L2_SIZE")},
                 "single_over_full": round(hs["rate"] / hd["rate"], 3),
                 "compile_s": round(hd["compile_s"], 2), "compile_s_single": round(hs["compile_s"], 2),
-                "timed_episodes": {"oo": oo["episodes"], "numpy": nm["episodes"], "hdsl": hd["episodes"],
+                "timed_episodes": {"oo": oo["episodes"], "oo_interpreted": ooi["episodes"], "numpy": nm["episodes"],
+                                   "numpy_all_cores": na["episodes"], "hdsl": hd["episodes"],
                                    "hdsl_1dev": h1["episodes"], "hdsl_single": hs["episodes"]},
-                "seconds": {"oo": round(oo["seconds"], 2), "numpy": round(nm["seconds"], 2),
+                "seconds": {"oo": round(oo["seconds"], 2), "oo_interpreted": round(ooi["seconds"], 2),
+                            "numpy": round(nm["seconds"], 2), "numpy_all_cores": round(na["seconds"], 2),
                             "hdsl": round(hd["seconds"], 2), "hdsl_1dev": round(h1["seconds"], 2),
                             "hdsl_single": round(hs["seconds"], 2)},
-                "mean_steps": {"oo": oo["mean_steps"], "numpy": round(nm["mean_steps"], 2),
+                "mean_steps": {"oo": oo["mean_steps"], "oo_interpreted": ooi["mean_steps"],
+                               "numpy": round(nm["mean_steps"], 2), "numpy_all_cores": round(na["mean_steps"], 2),
                                "hdsl": round(hd["mean_steps"], 2), "hdsl_single": round(hs["mean_steps"], 2)},
-                "win_rate": {"numpy": round(nm["win_rate"], 4), "hdsl": round(hd["win_rate"], 4),
+                "win_rate": {"numpy": round(nm["win_rate"], 4), "numpy_all_cores": round(na["win_rate"], 4),
+                             "hdsl": round(hd["win_rate"], 4),
                              "hdsl_single": round(hs["win_rate"], 4)},
                 "xla": xla_fraction(cost, hd["rate"], n_agents, peak, n_dev),
                 "xla_single": xla_fraction(cost_single, hs["rate"], n_agents, peak, n_dev) if cost_single else None,
@@ -400,7 +499,8 @@ def main(argv=None) -> int:
                           f"episodes / {args.chromosomes} shared episodes each (common random numbers: hdsl's win "
                           f"rate and mean steps come from fewer distinct launches than numpy's independent episodes)"),
             }
-            for k, want in (("numpy", nm), ("hdsl", hd), ("hdsl_1dev", h1), ("hdsl_single", hs)):
+            for k, want in (("numpy", nm), ("numpy_all_cores", na), ("hdsl", hd), ("hdsl_1dev", h1),
+                            ("hdsl_single", hs)):
                 if want["episodes"] != episodes:
                     row["notes"] += f"; {k} timed on {want['episodes']} episodes (budget)"
             rows.append(row)
@@ -414,6 +514,7 @@ def main(argv=None) -> int:
                 log(f"  {name}: {c['flops_per_episode_step']:.0f} flops, "
                     f"{c['transcendentals_per_episode_step']:.0f} transcendentals per episode-step")
 
+    numpy_pool.close()
     total = time.perf_counter() - t_start
     log(f"done in {total:.0f} s; load average {load0} at the start, {os.getloadavg()} at the end "
         f"(the CPU is shared: rates are noisy)")
@@ -426,16 +527,19 @@ def main(argv=None) -> int:
         print(DEFINITION)
         print(f"peak: dense f32 matmul {peak['matmul_gflops']} GFLOP/s, fused f32 multiply-add "
               f"{peak['fma_gflops']} GFLOP/s")
-        print(f"hdsl and single on {n_dev} device(s); 1dev: hdsl on one device (one core, as numpy)")
-        hdr = (f"{'scenario':>8} {'episodes':>8} | {'oo':>8} {'numpy':>9} {'hdsl':>9} {'1dev':>9} {'single':>9} | "
+        print(f"hdsl and single on {n_dev} device(s); 1dev: hdsl on one device (one core, as numpy); np_all: numpy "
+              f"on {args.numpy_processes} processes; hdsl/np = hdsl / np_all, 1dev/np = 1dev / numpy")
+        hdr = (f"{'scenario':>8} {'episodes':>8} | {'oo':>8} {'oo_int':>7} {'numpy':>9} {'np_all':>9} {'hdsl':>9} "
+               f"{'1dev':>9} {'single':>9} | "
                f"{'hdsl/oo':>7} {'hdsl/np':>7} {'1dev/np':>7} {'sgl/full':>8} | {'compile':>7} | {'flop/es':>8} "
                f"{'trans/es':>8} {'%matmul':>7} {'%fma':>6} | {'rss MB':>7}")
         print(hdr)
         for r in rows:
             a, x = r["agent_steps_per_s"], r["xla"]
-            print(f"{r['scenario']:>8} {r['episodes']:>8} | {a['oo']:>8.0f} {a['numpy']:>9.0f} {a['hdsl']:>9.0f} "
+            print(f"{r['scenario']:>8} {r['episodes']:>8} | {a['oo']:>8.0f} {a['oo_interpreted']:>7.0f} "
+                  f"{a['numpy']:>9.0f} {a['numpy_all_cores']:>9.0f} {a['hdsl']:>9.0f} "
                   f"{a['hdsl_1dev']:>9.0f} {a['hdsl_single']:>9.0f} | {r['ratio_vs_oo']:>7.1f} "
-                  f"{r['ratio_vs_numpy']:>7.2f} {r['ratio_vs_numpy_1dev']:>7.2f} "
+                  f"{r['ratio_vs_numpy']:>7.2f} {r['ratio_vs_numpy_per_core']:>7.2f} "
                   f"{r['single_over_full']:>8.2f} | {r['compile_s']:>7.1f} | {x['flops_per_episode_step']:>8.0f} "
                   f"{x['transcendentals_per_episode_step']:>8.0f} {100 * x['fraction_of_matmul_peak']:>6.2f}% "
                   f"{100 * x['fraction_of_fma_peak']:>5.1f}% | {r['peak_rss_mb']:>7.0f}")
@@ -443,6 +547,70 @@ def main(argv=None) -> int:
                   f"win rate {r['win_rate']}")
         print("notes: " + rows[0]["notes"] if rows else "")
         print(f"total {total:.0f} s")
+    return 0
+
+
+SWEEP_R = (5, 10, 20, 30, 50, 100)
+
+
+def sweep(args, tables, blue, red, config, n_dev, load0, t_start) -> int:
+    """Agent-steps/s against team size (B = 1.5 R): hdsl with the full table and with
+    `straight` alone, numpy on one core; JSON + PNG of the cost per agent-step."""
+    from hdsl.runtime import sim
+
+    straight = blue.subset(["straight"])
+    t_straight = sim.Tables(straight, red)
+    rows = []
+    for r in SWEEP_R:
+        b = int(round(1.5 * r))
+        e = args.sweep_episodes
+        pop = random_chromosomes(blue, r, b, args.chromosomes, args.seed + r, config.n_warehouses)
+        pop_s = random_chromosomes(straight, r, b, args.chromosomes, args.seed + r, config.n_warehouses)
+        log(f"[sweep {r}x{b}] hdsl ...")
+        hd = time_hdsl(tables, config, r, b, pop, e, args.seed + 2, args.chunk)
+        log(f"  hdsl {hd['rate']:.0f}; straight ...")
+        hs = time_hdsl(t_straight, config, r, b, pop_s, e, args.seed + 2, args.chunk)
+        log(f"  straight {hs['rate']:.0f}; numpy ...")
+        nm = time_numpy(config, r, b, pop, max(64, e // 4), args.seed + 1)
+        log(f"  numpy {nm['rate']:.0f}")
+        rows.append({"reds": r, "blues": b, "agents": r + b, "episodes": e, "devices": n_dev,
+                     "agent_steps_per_s": {"hdsl": round(hd["rate"], 1), "hdsl_straight": round(hs["rate"], 1),
+                                           "numpy": round(nm["rate"], 1)},
+                     "ns_per_agent_step": {"hdsl": round(1e9 / hd["rate"], 1),
+                                           "hdsl_straight": round(1e9 / hs["rate"], 1),
+                                           "numpy": round(1e9 / nm["rate"], 1)},
+                     "mean_steps": round(hd["mean_steps"], 1), "compile_s": round(hd["compile_s"], 1),
+                     "numpy_episodes": nm["episodes"]})
+    total = time.perf_counter() - t_start
+    out = {"sweep": rows, "definition": DEFINITION, "load_average": [round(x, 2) for x in load0],
+           "load_average_end": [round(x, 2) for x in os.getloadavg()], "bench_total_s": round(total, 1),
+           "notes": "hdsl = full 11-heuristic table on all devices; hdsl_straight = the same simulator with only "
+                    "`straight` (reads no agent set), so hdsl - hdsl_straight is the heuristics' set work; numpy "
+                    "on one core on a quarter of the episodes (at least 64)"}
+    stem = Path(args.out)
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    stem.with_suffix(".json").write_text(json.dumps(out, indent=1))
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    agents = [row["agents"] for row in rows]
+    for k, label in (("hdsl", f"hdsl, full table ({n_dev} devices)"), ("hdsl_straight", "hdsl, `straight` only"),
+                     ("numpy", "NumPy, one core")):
+        ax.plot(agents, [row["ns_per_agent_step"][k] for row in rows], "o-", label=label)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("agents (R + B, B = 1.5 R)")
+    ax.set_ylabel("ns per agent-step")
+    ax.set_title("Cost per agent-step against team size")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(stem.with_suffix(".png"), dpi=120)
+    log(f"wrote {stem.with_suffix('.json')} and {stem.with_suffix('.png')} in {total:.0f} s")
+    print(json.dumps(out, indent=1 if args.json else None))
     return 0
 
 
