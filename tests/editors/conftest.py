@@ -13,10 +13,6 @@ ROOT = Path(__file__).resolve().parents[2]
 SERVER = [sys.executable, "-m", "hdsl", "lsp"]
 
 
-def shipped_heuristics() -> list[Path]:
-    return sorted((ROOT / "heuristics").glob("*.hdsl")) + sorted((ROOT / "heuristics" / "attackers").glob("*.hdsl"))
-
-
 @pytest.fixture
 def lsp():
     pytest.importorskip("pygls", reason="the lsp extra (pip install 'hdsl[lsp]')")
