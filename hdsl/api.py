@@ -2,9 +2,11 @@
 
 A small layer over the same code ``hdslc`` runs. ``import hdsl`` is cheap: the
 language front end, JAX and the simulator are imported by the first call that
-needs them. Every function raises only ``hdsl.UserError`` (bad input: the
-message says what and where) or, for a bug in hdsl, ``hdsl.InternalError`` or
-another exception.
+needs them. Bad files, settings, teams, tables and arguments raise
+``hdsl.UserError`` (its message says what and where: the same messages
+``hdslc`` prints); an ``hdsl.InternalError`` or any other exception is a bug in
+hdsl. Arrays built by hand (a ``Chromosome`` of the wrong shape) get the
+simulator's own ``ValueError``.
 
 The pieces, in the order of a study::
 
