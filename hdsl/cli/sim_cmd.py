@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 from hdsl.cli._common import EXIT_OK, UsageError, add_output_flags

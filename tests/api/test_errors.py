@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import json
 
-import pytest
-
 from hdsl.cli import exit_status, main
 from hdsl.dsl.errors import HdslError, InternalError, UserError
 
