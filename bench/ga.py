@@ -14,7 +14,9 @@ serves every cell (each is padded to 5 reds x 8 blues).
 
 --fraction times that share of each generation's population (then scales the
 time up; the default 1.0 times whole generations). --slots overrides the pool
-size of the evaluator (default: Stage 1's own, min(stage1.chunk, P x E)).
+size asked of the evaluator (default: Stage 1's own, min(stage1.chunk, P x E));
+on a CPU, sim.evaluate_items caps it at sim.CPU_POOL_SLOTS (reported as
+pool_slots).
 """
 
 from __future__ import annotations
@@ -55,7 +57,7 @@ def main(argv=None) -> int:
     from hdsl.cli._run_common import load_tables
     from hdsl.runtime import ga
     from hdsl.runtime.runconfig import load_run_config
-    from hdsl.runtime.sim import Tables
+    from hdsl.runtime.sim import Tables, pool_slots
     from hdsl.runtime.stage1 import Evaluator, cells, ga_params
 
     cfg = load_run_config("paper")
@@ -111,7 +113,8 @@ def main(argv=None) -> int:
     out = {
         "device": str(jax.devices()[0]), "devices": len(jax.devices()), "preset": "paper",
         "population": P, "episodes": E, "generations": cfg.ga.generations, "cells_in_grid": n_cells,
-        "evaluator": {"pop": n_pop, "items": items, "slots": slots, "padded_team": [s1.reds[1], s1.blues[1]]},
+        "evaluator": {"pop": n_pop, "items": items, "slots": slots, "pool_slots": pool_slots(slots),
+                      "padded_team": [s1.reds[1], s1.blues[1]]},
         "cells": rows, "generation_s_mean": round(gen_s, 2), "episodes_per_s_mean": round(rate, 1),
         "paper_stage1_hours": round(seconds / 3600, 2), "compile_s": round(compile_s, 2),
         "first_call_s": round(first_call_s, 2), "load_average": [round(x, 2) for x in load0],

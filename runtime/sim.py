@@ -764,11 +764,31 @@ def evaluate_items(item_keys: jax.Array, item_pop: jax.Array, population: Chromo
     With fixed W, population size and slots, calls of any real length share one
     compiled program; the pipeline uses this to compile once per team shape.
     On several devices, device d runs items d, d + n, d + 2n, ... (n devices; the
-    list is padded to a multiple of n), each on a pool of slots // n slots."""
+    list is padded to a multiple of n), each on a pool of slots // n slots.
+
+    `slots` is an upper bound: on CPU devices the pool is at most CPU_POOL_SLOTS
+    in all (`pool_slots`), since a larger CPU pool only lengthens the tail of
+    slots stepped after their episodes end; results never depend on it."""
     mesh = _mesh(devices)
     n_dev = 1 if mesh is None else mesh.devices.size
+    slots = pool_slots(slots, devices)
     return _run_items_jit(item_keys, jnp.asarray(item_pop, jnp.int32), population, attackers, tables=tables,
                           config=config, slots=max(1, slots // n_dev), block=block, mesh=mesh)
+
+
+CPU_POOL_SLOTS = 512  # evaluate_population's default chunk: the fastest CPU pool measured (docs/simulator.md)
+
+
+def pool_slots(slots: int, devices: Any = None) -> int:
+    """The pool size (over all devices) evaluate_items uses for `slots`: at most
+    CPU_POOL_SLOTS on CPU devices, `slots` on an accelerator. Measured on the paper
+    preset's Stage 1 (bench/ga.py, 1,024 x 128 episodes a generation, padded 5x8):
+    65,536 slots, 19.1 s (1x1) and 51.1 s (5x8) a generation; 512 slots, 7.8 s and
+    14.7 s, with the same outcomes."""
+    devices = tuple(jax.local_devices() if devices is None else devices)
+    if devices and all(d.platform == "cpu" for d in devices):
+        return min(slots, CPU_POOL_SLOTS)
+    return slots
 
 
 def run_batch(key: jax.Array, chromosome: Chromosome, n_episodes: int, tables: Tables, config: SimConfig,
@@ -807,7 +827,7 @@ def evaluate_table_homogeneous(table: HeuristicTableLike, reds: int, blues: int,
 
 __all__ = [
     "Attackers", "Cause", "EpisodeKeys", "Evaluation", "HeuristicTableLike", "Outcome", "State", "Tables", "Team",
-    "check_inputs", "default_attackers", "default_red_table", "end_cause", "evaluate_table_homogeneous", "episode_keys", "evaluate_population", "outcome",
+    "CPU_POOL_SLOTS", "check_inputs", "default_attackers", "default_red_table", "end_cause", "evaluate_table_homogeneous", "episode_keys", "evaluate_population", "outcome", "pool_slots",
     "reset", "resolve_collisions", "run_batch", "run_episode", "split_episode_key", "step", "team_view",
     "trajectory",
 ]
