@@ -596,8 +596,6 @@ def _pool(item_keys, item_pop, population, attackers, *, tables, config, slots, 
         """The items at `positions` (S,), loaded, as batch-last pytrees."""
         return _slots_last(jax.vmap(load)(positions))
 
-    refill = _refill_width(slots, block)
-
     def run_block(carry):
         position, next_position, key, chrom, state, results = carry
 
@@ -609,65 +607,34 @@ def _pool(item_keys, item_pop, population, attackers, *, tables, config, slots, 
         out = outcome(state)
         where = jnp.where(finished, position, n_items)  # out of range: dropped
         results = jax.tree_util.tree_map(lambda r, o: r.at[where].set(o, mode="drop"), results, out)
-        # Refill: the empty slots (just finished, or left empty by an earlier block)
-        # take the next items, at most `refill` of them per block (only those are
-        # reset: resetting every slot cost ~5% of a block). An item's outcome does
-        # not depend on which slot runs it or when, so neither do the results.
-        empty = finished | (position >= idle)
-        rank = jnp.cumsum(empty.astype(jnp.int32)) - 1
-        take_it = empty & (rank < refill) & (next_position + rank < idle)
-        n_new = jnp.sum(take_it, dtype=jnp.int32)
-        (which,) = jnp.nonzero(take_it, size=refill, fill_value=slots)  # the slots refilled (S: none)
-        fresh = next_position + jnp.arange(refill, dtype=jnp.int32)
-        fresh = jnp.where(which < slots, fresh, idle)
-        position = jnp.where(finished, idle, position).at[which].set(fresh, mode="drop")
-        next_position = next_position + n_new
-        new_key, new_chrom, new_state = load_all(fresh)
-        key = _scatter_slots(which, new_key, key)
-        chrom = _scatter_slots(which, new_chrom, chrom)
-        state = _scatter_slots(which, new_state, state)
+        order = jnp.cumsum(finished.astype(jnp.int32)) - 1
+        fresh = jnp.minimum(next_position + order, idle)
+        position = jnp.where(finished, fresh, position)
+        next_position = jnp.minimum(next_position + jnp.sum(finished, dtype=jnp.int32), idle)
+        new_key, new_chrom, new_state = load_all(position)
+        key = _select_rows(finished, new_key, key)
+        chrom = _select_rows(finished, new_chrom, chrom)
+        state = _select_rows(finished, new_state, state)
         return position, next_position, key, chrom, state, results
 
     position = jnp.minimum(jnp.arange(slots, dtype=jnp.int32), idle)
-    # the first load, `refill` slots at a time: one compiled reset serves it and the refills
-    key, chrom, state = load_all(position[:refill])
-    if refill < slots:
-        empty = jax.tree_util.tree_map(lambda x: jnp.zeros(x.shape[:-1] + (slots,), x.dtype), (key, chrom, state))
-
-        def first_load(j, loaded):
-            which = j * refill + jnp.arange(refill, dtype=jnp.int32)
-            new = load_all(jnp.minimum(jnp.where(which < slots, which, idle), idle))
-            return jax.tree_util.tree_map(lambda a, b: b.at[..., which].set(a, mode="drop"), new, loaded)
-
-        key, chrom, state = lax.fori_loop(0, -(-slots // refill), first_load, empty)
+    key, chrom, state = load_all(position)
     results = jax.tree_util.tree_map(lambda x: jnp.zeros((n_items,) + x.shape[:-1], x.dtype), outcome(state))
     carry = (position, jnp.minimum(jnp.int32(slots), idle), key, chrom, state, results)
-    carry = lax.while_loop(lambda c: jnp.any(c[0] < idle) | (c[1] < idle), run_block, carry)
+    carry = lax.while_loop(lambda c: jnp.any(c[0] < idle), run_block, carry)
     return carry[-1]
-
-
-def _refill_width(slots: int, block: int) -> int:
-    """How many slots a pool resets after a block, at most: a quarter of the slots
-    (at least 1), all of them for a pool of up to 8 or blocks of 2 steps or fewer.
-    A slot left empty is refilled after a later block, so this only bounds the
-    work of a refill; with the default 16-step blocks about a fifth of the slots
-    end per block at the shipped library's mean episode length (~85 steps)."""
-    if slots <= 8 or block <= 2:
-        return slots
-    return max(1, slots // 4)
-
-
-def _scatter_slots(which, new, old):
-    """old with slot which[j] replaced by new's j-th (batch-last pytrees; an index
-    >= S, padding, writes nowhere)."""
-    def put(a, b):
-        return b.at[..., which].set(a, mode="drop")
-    return jax.tree_util.tree_map(put, new, old)
 
 
 def _slots_last(tree):
     """A batch-first pytree (leading slot axis) made batch-last (the slot axis last)."""
     return jax.tree_util.tree_map(lambda x: jnp.moveaxis(x, 0, -1), tree)
+
+
+def _select_rows(mask, on_true, on_false):
+    """Per-slot select over a batch-last pytree: slot s from on_true where mask[s] (keys included)."""
+    def sel(a, b):
+        return lax.select(jnp.broadcast_to(mask, a.shape), a, b)
+    return jax.tree_util.tree_map(sel, on_true, on_false)
 
 
 def _run_items(item_keys, item_pop, population, attackers, *, tables, config, slots, block, mesh):
