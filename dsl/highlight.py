@@ -24,7 +24,7 @@ import re
 import sys
 
 from pygments.lexer import RegexLexer, bygroups, words
-from pygments.token import Comment, Error, Keyword, Name, Number, Operator, Punctuation, Text, Whitespace
+from pygments.token import Comment, Error, Keyword, Name, Number, Operator, Punctuation, Whitespace
 
 from hdsl.dsl.ops import OPS
 from hdsl.dsl.parser import _KEYWORDS
