@@ -465,7 +465,7 @@ def allocate(bearing, group_sizes):
     slot = np.zeros(len(bearing), np.int64)
     sizes = [max(int(s), 0) for s in group_sizes]
     g, used = 0, 0
-    for pos, j in enumerate(order):
+    for j in order:
         while g < len(sizes) - 1 and used >= sizes[g]:
             g, used = g + 1, 0
         group[j], slot[j] = g, used
