@@ -96,7 +96,7 @@ def _frame(ax, tr: Trace, t: int, paths: bool, title: str) -> None:
             ax.plot(tr.red_pos[lo : t + 1, j, 0], tr.red_pos[lo : t + 1, j, 1], color=RED if tr.red_alive[t, j] else MUTED, lw=0.7, alpha=0.7)
         for i in range(tr.blue_pos.shape[1]):
             ax.plot(tr.blue_pos[lo : t + 1, i, 0], tr.blue_pos[lo : t + 1, i, 1], color=BLUE if tr.blue_alive[t, i] else MUTED, lw=0.7, alpha=0.7)
-    for side, pos, alive, colour, marker in (("red", tr.red_pos, tr.red_alive, RED, "v"), ("blue", tr.blue_pos, tr.blue_alive, BLUE, "^")):
+    for _side, pos, alive, colour, marker in (("red", tr.red_pos, tr.red_alive, RED, "v"), ("blue", tr.blue_pos, tr.blue_alive, BLUE, "^")):
         a = alive[t]
         ax.scatter(pos[t, a, 0], pos[t, a, 1], c=colour, marker=marker, s=28, zorder=4)
         ax.scatter(pos[t, ~a, 0], pos[t, ~a, 1], c=MUTED, marker="x", s=22, zorder=3)

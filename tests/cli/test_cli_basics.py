@@ -1,7 +1,6 @@
 """The hdslc entry point: exit codes, no tracebacks, and the installed console script."""
 
 import json
-import os
 import shutil
 import subprocess
 import sys

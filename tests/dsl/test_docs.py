@@ -37,7 +37,7 @@ def test_generated_reference_covers_the_tables():
             assert op.edge.replace("|", "\\|") in md
     for sym in list(BINARY_SIGS) + list(UNARY_SIGS):
         assert f"| `{sym}" in md
-    for kind, values in OBSERVATIONS.items():
+    for values in OBSERVATIONS.values():
         for name in values:
             assert f"| `{name}` |" in md
     for name in SELF_FIELDS:

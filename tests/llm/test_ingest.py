@@ -14,7 +14,6 @@ from hdsl.dsl.checker import check_source
 from hdsl.dsl.formatter import format_module
 from hdsl.dsl.parser import parse
 from hdsl.runtime import storage as storage_mod
-from hdsl.runtime.llm import ingest as ingest_mod
 from hdsl.runtime.llm.extract import extract
 from hdsl.runtime.llm.ingest import ACCEPTED, DUPLICATE, REJECTED, Ingester, Provenance, canonical_key, content_hash
 

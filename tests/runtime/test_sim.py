@@ -68,7 +68,9 @@ class TestConfig:
     def test_defaults_are_valid_hashable_and_frozen(self):
         c = SimConfig()
         assert hash(c) == hash(SimConfig())
-        with pytest.raises(Exception):
+        from pydantic import ValidationError
+
+        with pytest.raises(ValidationError):  # frozen
             c.dt = 1.0  # type: ignore[misc]
         assert c.red_spawn_radius == (0.75, 0.95)
         assert c.episode_seconds == pytest.approx(c.t_max * c.dt)
