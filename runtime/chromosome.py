@@ -150,6 +150,9 @@ def homogeneous_team(table, hid: int, n_blues: int, n_reds: int, n_warehouses: i
 
 # ---------------------------------------------------------------- batches
 
+# The array fields of a Chromosome, in constructor order (what checkpoints and the pipeline store).
+FIELDS = ("hid", "warehouse", "igenes", "fgenes", "squad", "group_sizes")
+
 
 def stack(chromosomes: Sequence[Chromosome]) -> Chromosome:
     """Chromosomes of one shape stacked into a population with a leading (P,) axis."""

@@ -41,13 +41,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from hdsl.runtime import dp, ga
-from hdsl.runtime.chromosome import INT_GENE_SPAN, Chromosome, random_population
+from hdsl.runtime.chromosome import FIELDS, INT_GENE_SPAN, Chromosome, random_population, take
 from hdsl.runtime.runconfig import GAConfig, RunConfig
-from hdsl.runtime.stage1 import Evaluator, evolve, smoothed, take, wilson
+from hdsl.runtime.stage1 import Evaluator, evolve, smoothed, wilson
 from hdsl.runtime.storage import StorageError, read_arrays, read_json, write_arrays, write_json
 
 ELITE_FRACTION = 0.2
-FIELDS = ("hid", "warehouse", "igenes", "fgenes", "squad", "group_sizes")
 METHODS = ("random", "ga", "ga_matched", "stage3", "stage4")
 # (a, b): the pairs of methods compared on the held-out episodes, a - b
 COMPARISONS = (("stage4", "stage3"), ("stage3", "ga"), ("ga", "random"), ("stage4", "ga"), ("stage3", "ga_matched"))

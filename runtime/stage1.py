@@ -33,11 +33,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from hdsl.runtime import ga
-from hdsl.runtime.chromosome import Chromosome
+from hdsl.runtime.chromosome import FIELDS, Chromosome, take
 from hdsl.runtime.runconfig import RunConfig
 from hdsl.runtime.storage import StorageError, read_arrays, read_json, write_arrays, write_json
 
-_CHROM_FIELDS = ("hid", "warehouse", "igenes", "fgenes", "squad", "group_sizes")
+_CHROM_FIELDS = FIELDS
 
 
 # ---------------------------------------------------------------- statistics
@@ -77,10 +77,6 @@ def chromosome_from(arrays: dict, prefix: str, n_reds: int) -> Chromosome:
         return Chromosome(*(jnp.asarray(arrays[prefix + f]) for f in _CHROM_FIELDS), n_reds=n_reds)
     except KeyError as exc:
         raise StorageError(f"checkpoint lacks array {exc}") from None
-
-
-def take(pop: Chromosome, idx) -> Chromosome:
-    return jax.tree_util.tree_map(lambda x: x[idx], pop)
 
 
 # ---------------------------------------------------------------- a cell

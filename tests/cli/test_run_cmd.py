@@ -56,6 +56,28 @@ def test_the_report_holds_every_figure(full_run):
     assert len(summary["paper"]) == 8
 
 
+def test_the_report_renders_in_a_real_browser(full_run, tmp_path):
+    """index.html in headless Chromium: the page and its figures load, plain numbers, a caption under every figure."""
+    import shutil
+
+    import matplotlib.image
+
+    chromium = shutil.which("chromium") or shutil.which("chromium-browser")
+    if chromium is None:
+        pytest.skip("chromium is not installed (.ci/run installs it)")
+    page = (full_run / "index.html").as_uri()
+    flags = [chromium, "--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars", "--window-size=1280,3000"]
+    dom = subprocess.run([*flags, "--dump-dom", page], capture_output=True, text=True, timeout=180).stdout
+    assert "<h1>hdsl run report</h1>" in dom and "np.float" not in dom
+    assert dom.count("<figcaption>") == dom.count("<img") >= 6
+    shot = tmp_path / "page.png"
+    subprocess.run([*flags, f"--screenshot={shot}", page], capture_output=True, timeout=180)
+    pixels = matplotlib.image.imread(shot)
+    assert pixels.shape[:2] == (3000, 1280)
+    dark = (pixels[..., :3].mean(axis=2) < 0.5).mean()
+    assert dark > 0.01  # text and figures were drawn, not a blank page
+
+
 @pytest.mark.parametrize("setting, named", [
     ("pipeline.reds=[0]", "pipeline.reds"),
     ("pipeline.ratios=[0.1]", "B/R = 0.1"),
