@@ -92,16 +92,23 @@ def ablation_section(abl: dict) -> list[str]:
 
 
 def scale_section(run: Path) -> list[str]:
-    _, summary, results = _load(run)
+    """Every finished scenario of a run beyond the grid: the full pipeline ones (RUN/pipeline/*) and those run
+    without baselines by bench/stage4_ablation.py (RUN/ablation/swap/*)."""
+    cfg = json.loads((run / "config.json").read_text())
     out = ["| R | B | B/R | random best | GA baseline best | Stage 3 top-10% / best | Stage 4 top-10% / best | S4 − S3, top-10% | seconds |",
            "|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
-    for res in results:
+    files = sorted(run.glob("pipeline/*/result.json")) + sorted(run.glob("ablation/swap/*/result.json"))
+    for f in files:
+        res = json.loads(f.read_text())
         m = res["methods"]
-        out.append(f"| {res['reds']} | {res['blues']} | {res['ratio']:g} | {m['random']['best']:.3f} | {m['ga']['best']:.3f} | "
+        base = lambda k: f"{m[k]['best']:.3f}" if k in m else "not run"  # noqa: E731
+        out.append(f"| {res['reds']} | {res['blues']} | {res['blues'] / res['reds']:g} | {base('random')} | {base('ga')} | "
                    f"{m['stage3']['top10_mean']:.3f} / {m['stage3']['best']:.3f} | {m['stage4']['top10_mean']:.3f} / {m['stage4']['best']:.3f} | "
                    f"{_diff(res['comparisons']['stage4-stage3']['top10'])} | {res['seconds']:.0f} |")
-    out.append("")
-    out.append(f"Wall-clock of that run: {summary['wall_seconds'] / 60:.1f} min (its Stage 1 reused from the grid run).")
+    pc = cfg["pipeline"]
+    out += ["", f"Settings: the grid preset's, with `pipeline.rounds = {pc['rounds']}`, `pipeline.heldout_episodes = "
+                f"{pc['heldout_episodes']}` and `pipeline.validation_episodes = {pc['validation_episodes']}`; Stage 1 reused "
+                "from the grid run."]
     return out
 
 
