@@ -101,8 +101,8 @@ def scale_section(run: Path) -> list[str]:
     for f in files:
         res = json.loads(f.read_text())
         m = res["methods"]
-        base = lambda k: f"{m[k]['best']:.3f}" if k in m else "not run"  # noqa: E731
-        out.append(f"| {res['reds']} | {res['blues']} | {res['blues'] / res['reds']:g} | {base('random')} | {base('ga')} | "
+        base = {k: f"{m[k]['best']:.3f}" if k in m else "not run" for k in ("random", "ga")}
+        out.append(f"| {res['reds']} | {res['blues']} | {res['blues'] / res['reds']:g} | {base['random']} | {base['ga']} | "
                    f"{m['stage3']['top10_mean']:.3f} / {m['stage3']['best']:.3f} | {m['stage4']['top10_mean']:.3f} / {m['stage4']['best']:.3f} | "
                    f"{_diff(res['comparisons']['stage4-stage3']['top10'])} | {res['seconds']:.0f} |")
     pc = cfg["pipeline"]
