@@ -317,14 +317,14 @@ def select(evaluator: Evaluator, key, pop: Chromosome, wins: np.ndarray, episode
     w, e = wins[short].copy(), episodes[short].copy()
     alive = np.arange(len(short))
     spent = 0
+    sizes = race_sizes(len(short), top)
     for t in range(VALIDATION_PASSES):
         v = evaluator.wins(jax.random.fold_in(key, t), take(pop, jnp.asarray(short[alive])), val_episodes)
         w[alive] += v
         e[alive] += val_episodes
         spent += len(alive) * val_episodes
         est = shrunk_rates(w, e)
-        alive = alive[np.argsort(-est[alive], kind="stable")]
-        alive = alive[: max(top, 2, math.ceil(len(short) / 2 ** (t + 1)))]
+        alive = alive[np.argsort(-est[alive], kind="stable")][: sizes[t + 1]]
     est = shrunk_rates(w, e)
     ranked = np.argsort(-est, kind="stable")
     survivors = set(alive.tolist())
@@ -335,14 +335,18 @@ def select(evaluator: Evaluator, key, pop: Chromosome, wins: np.ndarray, episode
     return final, info
 
 
+def race_sizes(n: int, top: int) -> list[int]:
+    """How many of a shortlist of n play each validation pass, then how many survive the last:
+    all n, then the leading half, quarter, ... of the shortlist, never fewer than `top` and 2."""
+    sizes = [n]
+    for t in range(1, VALIDATION_PASSES + 1):
+        sizes.append(min(sizes[-1], max(top, 2, math.ceil(n / 2 ** t))))
+    return sizes
+
+
 def validation_budget(top: int, val_episodes: int) -> int:
     """Validation episodes select() spends on a shortlist (when the method has that many candidates)."""
-    n, spent = shortlist_size(top), 0
-    alive = n
-    for t in range(VALIDATION_PASSES):
-        spent += alive * val_episodes
-        alive = max(top, 2, math.ceil(n / 2 ** (t + 1)))
-    return spent
+    return sum(race_sizes(shortlist_size(top), top)[:VALIDATION_PASSES]) * val_episodes
 
 
 def heldout(evaluator: Evaluator, key, pop: Chromosome, chosen: np.ndarray, n_eps: int) -> tuple[dict, np.ndarray]:

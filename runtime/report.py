@@ -110,16 +110,19 @@ PAPER_NUMBERS = (
 )
 
 
-def _grid(cfg, results):
-    reds, ratios = list(cfg.pipeline.reds), list(cfg.pipeline.ratios)
-    return reds, ratios, {(r, x): res for (r, x), res in results.items()}
+def _pick_scenario(results: dict, scenario: tuple[int, int]) -> dict | None:
+    """The result of the (reds, blues) scenario, else the one with those reds and the most blues, else the most blues."""
+    res = next((v for v in results.values() if (v["reds"], v["blues"]) == tuple(scenario)), None)
+    if res is None and results:
+        res = max(results.values(), key=lambda v: (v["reds"] == scenario[0], v["blues"]))
+    return res
 
 
 def pipeline_heatmaps(cfg, results: dict, out_dir: Path) -> Path:
     """Figure 5: rows = reds R, columns = B/R; top row of panels the top-10% mean,
     bottom row the best; GA baseline | Stage 3 | Stage 4; held-out win rates in the cells."""
     plt = _plt()
-    reds, ratios, by = _grid(cfg, results)
+    reds, ratios = list(cfg.pipeline.reds), list(cfg.pipeline.ratios)
     w = max(3.0, 0.62 * len(ratios) + 1.2)
     h = max(1.8, 0.5 * len(reds) + 1.1)
     fig, axes = plt.subplots(2, 3, figsize=(3 * w + 1.2, 2 * h + 0.8), squeeze=False, constrained_layout=True)
@@ -127,7 +130,7 @@ def pipeline_heatmaps(cfg, results: dict, out_dir: Path) -> Path:
     for col, key in enumerate(FIG5_METHODS):
         for row, (stat, label) in enumerate((("top10_mean", "top-10% mean"), ("best", "best"))):
             grid = np.full((len(reds), len(ratios)), np.nan)
-            for (r, x), res in by.items():
+            for (r, x), res in results.items():
                 grid[reds.index(r), ratios.index(x)] = res["methods"][key][stat]
             ax = axes[row, col]
             im = heatmap(ax, grid, reds, [f"{x:g}" for x in ratios], f"{METHOD_LABELS[key]}: {label}")
@@ -186,9 +189,7 @@ def figure6(run_dir: Path, results: dict, names, out_dir: Path, cell=(4, 7), sce
         fit = np.asarray(arrays["fitness"])
         top = np.argsort(-fit, kind="stable")[: max(1, int(np.ceil(0.1 * len(fit))))]
         panels.append((arrays["pop_hid"][top].tolist(), f"(a) Stage 1 GA, {cell[0]}R v {cell[1]}B"))
-    res = next((v for (r, _), v in results.items() if (r, v["blues"]) == scenario), None)
-    if res is None and results:
-        res = max(results.values(), key=lambda v: (v["reds"] == scenario[0], v["blues"]))
+    res = _pick_scenario(results, scenario)
     if res is not None:
         tag = f"{res['reds']}R v {res['blues']}B"
         panels.append((res["methods"]["ga"]["top_heuristics"], f"(b) GA baseline, {tag}"))
@@ -216,9 +217,7 @@ def learning_curve(results: dict, stage1_episodes: int, out_dir: Path, scenario=
     by simulated episodes. Stage 1 is spent once for every scenario of the grid, so Stages 1-4 start at this
     scenario's share of it (shaded)."""
     plt = _plt()
-    res = next((v for (r, _), v in results.items() if (r, v["blues"]) == scenario), None)
-    if res is None and results:
-        res = max(results.values(), key=lambda v: (v["reds"] == scenario[0], v["blues"]))
+    res = _pick_scenario(results, scenario)
     if res is None:
         return None
     share = stage1_episodes / max(1, len(results))
