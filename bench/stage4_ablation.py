@@ -29,6 +29,8 @@ VARIANTS = {
     "evaluations": {"count": "evaluations", "prior_k": 4.0, "proposal": "sample"},
     "swap": {"proposal": "swap"},
     "mutate": {"proposal": "mutate"},
+    # half swaps, half fresh chromosomes whose members are chosen by Thompson sampling from an additive model
+    "model": {"proposal": "model"},
     # a control: the same rounds and elites, but the weights never move from Stage 1's
     "no_refinement": {"prior_k": 1e12, "proposal": "sample"},
 }

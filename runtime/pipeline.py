@@ -252,6 +252,70 @@ def refine(libs: dict, used_per_chrom: list[list[tuple[int, int, int]]], n_group
     return {f"{r}x{b}#{j}": v[1] for (r, b, j), v in acc.items()}
 
 
+# ---------------------------------------------------------------- Stage 4: an additive model of the members
+
+
+MEMBER_SD = 0.1  # prior sd of one member's effect on its team's win rate (the model proposal)
+
+
+@dataclass
+class MemberModel:
+    """A team's win rate modelled as mu + the sum of its groups' member effects theta,
+    fitted by weighted ridge regression over every distinct chromosome played so far.
+    Teams that differ in one group are contrasts of those two members; the fit pools
+    every such contrast, which the per-member credit of `refine` cannot do. Only
+    contrasts within a cell are identified (a team has one member per group, so a
+    cell's level trades off against the intercept): draws come from the joint
+    posterior, in which that shared level cancels."""
+
+    index: dict  # (r, b, j) -> column of theta (column 0 is the intercept)
+    mean: np.ndarray
+    cov: np.ndarray
+    chol: np.ndarray
+
+    def draw(self, rng: np.random.Generator, r: int, b: int, n_members: int) -> int:
+        """The member of cell (r, b) with the highest effect in one draw from the posterior
+        (Thompson sampling); a cell no candidate played draws from the prior N(0, MEMBER_SD^2)."""
+        cols = [self.index.get((r, b, j)) for j in range(n_members)]
+        if any(c is None for c in cols):
+            return int(np.argmax(MEMBER_SD * rng.standard_normal(n_members)))
+        return int(np.argmax((self.mean + self.chol @ rng.standard_normal(len(self.mean)))[cols]))
+
+
+def fit_members(cands: list["Candidate"], libs: dict) -> MemberModel:
+    """The posterior of the member effects given every candidate's (wins, episodes), a
+    Gaussian approximation: each team's rate has variance p(1-p)/episodes (p the pooled rate),
+    each effect the prior N(0, MEMBER_SD^2) (members of a played cell that were never played
+    keep it), the intercept a flat prior."""
+    cells = sorted({(r, b) for c in cands for r, b, j in c.used if j >= 0})
+    keys = [(r, b, j) for r, b in cells for j in range(len(libs[(r, b)].w))]
+    index = {m: i + 1 for i, m in enumerate(keys)}
+    x = np.zeros((len(cands), len(keys) + 1))
+    x[:, 0] = 1.0
+    for t, c in enumerate(cands):
+        for m in c.used:
+            if m[2] >= 0:
+                x[t, index[m]] += 1.0
+    e = np.array([c.episodes for c in cands], float)
+    y = np.array([c.wins for c in cands], float) / np.maximum(e, 1.0)
+    p = float(np.clip(y @ e / max(e.sum(), 1.0), 0.02, 0.98))
+    wt = e / (p * (1 - p))
+    h = x.T @ (x * wt[:, None])
+    h[np.arange(1, len(keys) + 1), np.arange(1, len(keys) + 1)] += 1.0 / MEMBER_SD**2
+    h[0, 0] += 1e-6
+    cov = np.linalg.inv(h)
+    cov = (cov + cov.T) / 2
+    chol = np.linalg.cholesky(cov + 1e-12 * np.eye(len(cov)))
+    return MemberModel(index, cov @ (x.T @ (wt * y)), cov, chol)
+
+
+def model_sample(rng: np.random.Generator, allocation: dp.Allocation, libs: dict, n_groups_max: int, model: MemberModel):
+    """A fresh chromosome for `allocation` whose every group takes the member chosen by
+    Thompson sampling from `model` (one independent draw per group)."""
+    fixed = {gi: model.draw(rng, r, b, len(libs[(r, b)].w)) for gi, (r, b) in enumerate(allocation.groups)}
+    return assemble(rng, allocation, libs, n_groups_max, "sub", fixed=fixed)
+
+
 # ---------------------------------------------------------------- candidates, selection, held-out statistics
 
 
@@ -462,15 +526,19 @@ def run_scenario(cfg: RunConfig, table, evaluator: Evaluator, libs_stage1: dict,
         elites = [cands[i] for i in np.argsort(-np.asarray(est), kind="stable")[:n_elite]]
         members = [(e.arrays, e.used) for e in elites]  # elites are re-evaluated
         n_fresh = pc.population - len(elites)
-        local = rnd > 0 and pc.proposal in ("swap", "mutate") and pc.sampling == "sub" and elites
-        n_swap = (n_fresh // 2 if pc.proposal == "swap" else n_fresh // 3) if local else 0
+        local = rnd > 0 and pc.proposal in ("swap", "mutate", "model") and pc.sampling == "sub" and elites
+        n_swap = (n_fresh // 3 if pc.proposal == "mutate" else n_fresh // 2) if local else 0
         n_mut = n_fresh // 3 if local and pc.proposal == "mutate" else 0
+        model = fit_members(cands, libs) if local and pc.proposal == "model" else None
         for i in range(n_swap):
             members.append(swap_one_group(rng, elites[i % len(elites)], libs))
         for i in range(n_mut):
             members.append(mutate_one_group(rng, elites[i % len(elites)], ga_params))
         for i in range(n_fresh - n_swap - n_mut):
-            members.append(assemble(rng, allocs[i % len(allocs)], libs, n_groups_max, pc.sampling))
+            if model is not None:
+                members.append(model_sample(rng, allocs[i % len(allocs)], libs, n_groups_max, model))
+            else:
+                members.append(assemble(rng, allocs[i % len(allocs)], libs, n_groups_max, pc.sampling))
         pop = stack_arrays([m[0] for m in members], reds)
         wins = evaluator.wins(jax.random.fold_in(keys["rounds"], rnd), pop, pc.episodes)
         rates = wins / pc.episodes

@@ -77,11 +77,13 @@ class PipelineConfig(_Section):
                                   "(the paper); 'per_round': this round's evidence shrunk toward the previous estimate")
     attribution: Literal["full", "share"] = Field(
         "full", description="credit per group: 'full' = the full team's win rate (the paper); 'share' = win rate ** (1/G)")
-    proposal: Literal["sample", "swap", "mutate"] = Field(
-        "swap", description="Stage 4's new chromosomes: 'swap' (default) = half of them the best chromosomes so far with "
-                            "one group's sub-chromosome replaced from its cell's refined weights, half fresh samples; "
-                            "'sample' = all fresh Stage 3 samples from the refined weights (the paper); 'mutate' = a third "
-                            "swaps, a third the best chromosomes with one group's genes mutated as the GA mutates, a third fresh")
+    proposal: Literal["sample", "swap", "mutate", "model"] = Field(
+        "model", description="Stage 4's new chromosomes: 'model' (default) = half of them the best chromosomes so far with "
+                             "one group's sub-chromosome replaced from its cell's refined weights, half fresh chromosomes whose "
+                             "members are chosen by Thompson sampling from an additive model of member effects fitted to every "
+                             "team played; 'swap' = the same swaps, half fresh samples from the refined weights; "
+                             "'sample' = all fresh Stage 3 samples from the refined weights (the paper); 'mutate' = a third "
+                             "swaps, a third the best chromosomes with one group's genes mutated as the GA mutates, a third fresh")
     dp_input: Literal["heldout", "refined"] = Field(
         "heldout", description="the table Stage 4's DP reads: 'heldout' = Stage 1's held-out P(r, b) every round; "
                                "'refined' = each cell's best refined estimate (untried cells keep P)")

@@ -7,9 +7,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hdsl.runtime import dp
-from hdsl.runtime.pipeline import (Candidate, Library, assemble, cell_table, compare, ordering_holds, paired_interval,
-                                   mutate_one_group, refine, scenario_blues, select, shrunk_rates, swap_one_group,
-                                   validation_budget)
+from hdsl.runtime.pipeline import (Candidate, Library, assemble, cell_table, compare, fit_members, model_sample,
+                                   mutate_one_group, ordering_holds, paired_interval, refine, scenario_blues, select,
+                                   shrunk_rates, swap_one_group, validation_budget)
 from hdsl.runtime.runconfig import coverable
 
 
@@ -90,6 +90,48 @@ def test_a_mutant_changes_one_group_and_earns_its_members_no_credit(libs):
     refine(libs, [child_used], [2], np.array([32]), 32, prior_k=200.0, attribution="full")
     r, b, _ = used[gi]
     np.testing.assert_array_equal(libs[(r, b)].w, before[(r, b)])  # the mutated group's cell: untouched
+
+
+def _additive_pool(libs, effects, n_teams, episodes, seed):
+    """Teams of allocation ((3, 4), (2, 3)) with random members, their wins drawn from
+    rate = 0.4 + effects[(3, 4)][j0] + effects[(2, 3)][j1]."""
+    rng = np.random.default_rng(seed)
+    alloc = dp.Allocation(((3, 4), (2, 3)), 0.5)
+    pool = []
+    for _ in range(n_teams):
+        fixed = {0: int(rng.integers(3)), 1: int(rng.integers(3))}
+        arrays, used = assemble(rng, alloc, libs, 2, "sub", fixed=fixed)
+        rate = 0.4 + effects[(3, 4)][fixed[0]] + effects[(2, 3)][fixed[1]]
+        pool.append(Candidate(arrays, used, wins=int(rng.binomial(episodes, rate)), episodes=episodes))
+    return alloc, pool
+
+
+def test_the_member_model_recovers_additive_effects(libs):
+    effects = {(3, 4): [0.0, 0.2, -0.1], (2, 3): [0.15, 0.0, 0.0]}
+    _, pool = _additive_pool(libs, effects, n_teams=120, episodes=48, seed=0)
+    model = fit_members(pool, libs)
+    for cell, eff in effects.items():
+        cols = [model.index[(*cell, j)] for j in range(3)]
+        fitted = model.mean[cols]
+        assert int(np.argmax(fitted)) == int(np.argmax(eff))
+        # contrasts within a cell are identified (the levels are not: the intercept absorbs them)
+        np.testing.assert_allclose(fitted - fitted[0], np.array(eff) - eff[0], atol=0.05)
+        for j in (1, 2):
+            c = np.zeros(len(model.mean))
+            c[cols[j]], c[cols[0]] = 1.0, -1.0
+            assert np.sqrt(c @ model.cov @ c) < 0.05
+
+
+def test_thompson_sampling_favours_the_best_members_and_explores_unplayed_ones(libs):
+    effects = {(3, 4): [0.0, 0.2, -0.1], (2, 3): [0.15, 0.0, 0.0]}
+    alloc, pool = _additive_pool(libs, effects, n_teams=120, episodes=48, seed=1)
+    model = fit_members(pool, libs)
+    rng = np.random.default_rng(2)
+    picks = np.array([[j for _, _, j in model_sample(rng, alloc, libs, 2, model)[1]] for _ in range(200)])
+    assert np.mean(picks[:, 0] == 1) > 0.9 and np.mean(picks[:, 1] == 0) > 0.9
+    never_played = fit_members([c for c in pool if c.used[0][2] != 1], libs)  # member 1 of (3, 4) unseen: prior N(0, sd)
+    picks = [model_sample(rng, alloc, libs, 2, never_played)[1][0][2] for _ in range(200)]
+    assert 0 < np.mean(np.array(picks) == 1) < 1
 
 
 def test_the_papers_refinement_accumulates_and_takes_the_prior_once(libs):
