@@ -373,29 +373,32 @@ def select(evaluator: Evaluator, key, pop: Chromosome, wins: np.ndarray, episode
     validation episodes shared by every method: pass t (t = 0, 1, 2) plays
     `val_episodes` episodes of fold_in(key, t) with the leading half of the
     survivors (all of the shortlist, then ceil(1/2), then ceil(1/4), at least
-    `top` and 2), re-ranked after each pass on training + validation. Returns
-    indices into `pop`, best first, and what the selection saw."""
+    `top` and 2), ranked after each pass on their validation wins alone (ties in
+    training order). The training rates only shortlist: a candidate got onto the
+    shortlist because its training rate was high, so that rate is biased upward
+    (more so the more candidates a method has), while the validation episodes are
+    fresh and the same for every candidate, so the race compares them paired and
+    unbiased. Returns indices into `pop`, best first, and what the selection saw."""
     wins, episodes = np.asarray(wins, float), np.asarray(episodes, float)
     order = np.argsort(-shrunk_rates(wins, episodes), kind="stable")
     short = order[: shortlist_size(top)]
-    w, e = wins[short].copy(), episodes[short].copy()
+    w, e = np.zeros(len(short)), np.zeros(len(short))
     alive = np.arange(len(short))
     spent = 0
     sizes = race_sizes(len(short), top)
     for t in range(VALIDATION_PASSES):
-        v = evaluator.wins(jax.random.fold_in(key, t), take(pop, jnp.asarray(short[alive])), val_episodes)
-        w[alive] += v
+        w[alive] += evaluator.wins(jax.random.fold_in(key, t), take(pop, jnp.asarray(short[alive])), val_episodes)
         e[alive] += val_episodes
         spent += len(alive) * val_episodes
-        est = shrunk_rates(w, e)
-        alive = alive[np.argsort(-est[alive], kind="stable")][: sizes[t + 1]]
-    est = shrunk_rates(w, e)
-    ranked = np.argsort(-est, kind="stable")
+        alive = alive[np.argsort(-w[alive], kind="stable")][: sizes[t + 1]]
+    rate = w / np.maximum(e, 1.0)
     survivors = set(alive.tolist())
-    ranked = np.array(alive.tolist() + [int(i) for i in ranked if int(i) not in survivors], np.int64)
+    rest = [int(i) for i in np.lexsort((np.arange(len(short)), -rate, -e)) if int(i) not in survivors]
+    ranked = np.array(alive.tolist() + rest, np.int64)
     final = short[ranked][:top]
     info = {"shortlist": int(len(short)), "validation_episodes": int(spent), "candidates": int(len(wins)),
-            "chosen_estimate": float(est[ranked[0]]), "chosen_episodes": int(e[ranked[0]])}
+            "chosen_estimate": float(rate[ranked[0]]), "chosen_episodes": int(e[ranked[0]]),
+            "chosen_training": [int(wins[short[ranked[0]]]), int(episodes[short[ranked[0]]])]}
     return final, info
 
 

@@ -230,6 +230,16 @@ def test_selection_reranks_the_shortlist_on_validation_episodes():
     assert info["shortlist"] == 4 and ev.calls[0][1] == [0, 1, 2, 3]
 
 
+def test_the_race_ranks_on_validation_alone_not_on_biased_training_evidence():
+    # 0's training rate (from a biased, much-selected history) is far above its true 0.3; 1 is truly better.
+    # Pooled with training, 0 would lead after the race: (3000 + 360) / 4400 = 0.76 against (10 + 720) / 1232 = 0.59.
+    ev = RateEvaluator([0.3, 0.6, 0.1, 0.1])
+    idx, info = select(ev, jax.random.key(1), _pop(4), np.array([3000, 10, 0, 0]), np.array([3200, 32, 32, 32]),
+                       top=1, val_episodes=400)
+    assert idx.tolist() == [1]
+    assert info["chosen_training"] == [10, 32] and info["chosen_episodes"] == 1200
+
+
 def test_shrinkage_trusts_long_evidence_over_a_lucky_newcomer():
     rng = np.random.default_rng(0)
     eps = np.full(60, 32)
