@@ -93,16 +93,17 @@ def ablation_section(abl: dict) -> list[str]:
 
 def scale_section(run: Path) -> list[str]:
     """Every finished scenario of a run beyond the grid: the full pipeline ones (RUN/pipeline/*) and those run
-    without baselines by bench/stage4_ablation.py (RUN/ablation/swap/*)."""
+    without baselines by bench/stage4_ablation.py (RUN/ablation/VARIANT/*, the variant named in the table)."""
     cfg = json.loads((run / "config.json").read_text())
-    out = ["| R | B | B/R | random best | GA baseline best | Stage 3 top-10% / best | Stage 4 top-10% / best | S4 − S3, top-10% | seconds |",
-           "|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
-    files = sorted(run.glob("pipeline/*/result.json")) + sorted(run.glob("ablation/swap/*/result.json"))
+    out = ["| R | B | B/R | how | random best | GA baseline best | Stage 3 top-10% / best | Stage 4 top-10% / best | S4 − S3, top-10% | seconds |",
+           "|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|"]
+    files = sorted(run.glob("pipeline/*/result.json")) + sorted(run.glob("ablation/*/*/result.json"))
     for f in files:
         res = json.loads(f.read_text())
         m = res["methods"]
+        how = "hdslc run" if f.parent.parent.name == "pipeline" else f"ablation, {f.parent.parent.name}"
         base = {k: f"{m[k]['best']:.3f}" if k in m else "not run" for k in ("random", "ga")}
-        out.append(f"| {res['reds']} | {res['blues']} | {res['blues'] / res['reds']:g} | {base['random']} | {base['ga']} | "
+        out.append(f"| {res['reds']} | {res['blues']} | {res['blues'] / res['reds']:g} | {how} | {base['random']} | {base['ga']} | "
                    f"{m['stage3']['top10_mean']:.3f} / {m['stage3']['best']:.3f} | {m['stage4']['top10_mean']:.3f} / {m['stage4']['best']:.3f} | "
                    f"{_diff(res['comparisons']['stage4-stage3']['top10'])} | {res['seconds']:.0f} |")
     pc = cfg["pipeline"]
@@ -142,8 +143,9 @@ def main(argv=None) -> int:
         f"Made by `{args.command}` ({summary['wall_seconds'] / 60:.1f} min wall-clock, Stage 1 "
         f"{summary['stage1_seconds'] / 60:.1f} min of it), then `python docs/make_results.py` over its run directory. "
         f"Every win rate is measured on {pc['heldout_episodes']} held-out episodes per scenario, the same for every method, "
-        f"after each method chose its best and top 10% on training + {pc['validation_episodes']} validation episodes "
-        "(docs/pipeline.md); brackets are 95% Wilson intervals, and differences carry 95% paired bootstrap intervals.",
+        f"after each method shortlisted on its training episodes and chose its best and top 10% in a three-pass race of "
+        f"{pc['validation_episodes']} validation episodes a pass (docs/pipeline.md); brackets are 95% Wilson intervals, "
+        "and differences carry 95% paired bootstrap intervals.",
         "",
         "## The paper's numbers beside ours", "",
         *paper_section(summary), "",
@@ -175,8 +177,9 @@ def main(argv=None) -> int:
         lines += ["## Stage 4 ablation", "",
                   "`python bench/stage4_ablation.py --run RUN --json` on the same Stage 1. Every variant plays the same "
                   "round and held-out episodes, so Stage 3 (round 0) is the same in all of them; `paper` is the paper's rule "
-                  "(proposal=sample), `swap` is the default (proposal=swap), `no_refinement` a control whose weights never "
-                  "leave Stage 1's, `legacy` the rule before this change.", "",
+                  "(proposal=sample), `model` the default (proposal=model: swaps and Thompson samples from the member model), "
+                  "`swap` swaps and fresh samples, `no_refinement` a control whose weights never leave Stage 1's, `legacy` "
+                  "the rule before the paper's refinement was implemented.", "",
                   *ablation_section(abl), ""]
     if args.scale:
         lines += ["## Beyond the paper: R = 50 and R = 100", "", *scale_section(args.scale), ""]
