@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Callable
 
@@ -79,6 +79,76 @@ def chromosome_from(arrays: dict, prefix: str, n_reds: int) -> Chromosome:
         raise StorageError(f"checkpoint lacks array {exc}") from None
 
 
+# ---------------------------------------------------------------- compiled shapes
+
+
+# Stage 1 may run a cell at its own shape or padded to a larger one: padding
+# (absent agents, dead from launch) changes no outcome, since the launch draws,
+# the draw uniforms and every set reduction of the real agents are the same
+# (tests/runtime/test_stage1.py checks it cell by cell), but an episode costs
+# what its padded shape costs, and every distinct shape is one more compilation
+# of the simulator. The cost model, fitted to timings of one cell's episodes at
+# several shapes (docs/simulator.md, "Stage 1's shapes"): an episode at shape
+# R x B costs SHAPE_UNITS(R, B) = 8 + R + B + R*B units, and one compilation
+# COMPILE_UNITS units (~20 s of compilation against ~3.6 us a unit on the
+# 2-core CPU).
+COMPILE_UNITS = 5_000_000
+
+
+def shape_units(reds: int, blues: int) -> int:
+    """The modelled cost of one episode simulated at shape reds x blues (units)."""
+    return 8 + reds + blues + reds * blues
+
+
+def plan_shapes(cell_list, episodes_per_cell: int, policy: str = "auto",
+                compile_units: float = COMPILE_UNITS) -> dict[tuple[int, int], tuple[int, int]]:
+    """The shape each cell is simulated at: {(r, b): (R, B)} with R >= r, B >= b.
+
+    "padded": every cell at the largest (one compilation); "exact": every cell
+    at its own; "auto": the largest shape, then greedily the cell shape whose
+    addition saves the most modelled work (each cell at the cheapest chosen
+    shape that covers it, `episodes_per_cell` episodes each), while the saving
+    exceeds one compilation. It depends only on the cells and the budget, so a
+    run always makes the same plan; outcomes do not depend on it."""
+    cell_list = [tuple(c) for c in cell_list]
+    top = (max(r for r, _ in cell_list), max(b for _, b in cell_list))
+    if policy == "padded":
+        return {c: top for c in cell_list}
+    if policy == "exact":
+        return {c: c for c in cell_list}
+    if policy != "auto":
+        raise ValueError(f"unknown shape policy {policy!r} (padded, exact or auto)")
+    chosen = [top]
+
+    def cost(cell, shape):
+        covers = shape[0] >= cell[0] and shape[1] >= cell[1]
+        return episodes_per_cell * shape_units(*shape) if covers else math.inf
+
+    current = {c: cost(c, top) for c in cell_list}
+    while True:
+        best, best_gain = None, compile_units
+        for cand in sorted(cell_list):  # ties: the smallest shape first, whatever the cells' order
+            if cand in chosen:
+                continue
+            gain = sum(max(0.0, current[c] - cost(c, cand)) for c in cell_list)
+            if gain > best_gain:
+                best, best_gain = cand, gain
+        if best is None:
+            break
+        chosen.append(best)
+        current = {c: min(current[c], cost(c, best)) for c in cell_list}
+    return {c: min((s for s in chosen if s[0] >= c[0] and s[1] >= c[1]), key=lambda s: (shape_units(*s), s))
+            for c in cell_list}
+
+
+def cell_episodes(cfg: RunConfig) -> int:
+    """Episodes Stage 1 simulates per cell: the GA's generations, then the library,
+    the random and final top-10% re-evaluations (set A) and the best on set B."""
+    g, s1 = cfg.ga, cfg.stage1
+    top10 = max(1, -(-g.population // 10))
+    return g.generations * g.population * g.episodes + (s1.library + 2 * top10) * s1.reeval_episodes + s1.table_episodes
+
+
 # ---------------------------------------------------------------- a cell
 
 
@@ -92,7 +162,7 @@ class Evaluator:
     batches of `pop` chromosomes and the (chromosome, episode) work list into
     lists of `items`, both padded. With `team=(R, B)`, smaller teams are padded to
     R reds and B blues whose extra agents are absent (dead from launch), so
-    every Stage 1 cell shares one compilation."""
+    cells of several shapes share one compilation (`plan_shapes` chooses)."""
 
     tables: object
     sim: object
@@ -306,13 +376,17 @@ def write_ptable(cfg: RunConfig, results: dict[tuple[int, int], dict], out: Path
     return table
 
 
-def run_stage1(cfg: RunConfig, table, red_table, run_dir: Path, progress=None, only_cells=None) -> dict:
-    """Every cell, resumably; then the P table. `progress(event, **info)` receives updates."""
+def run_stage1(cfg: RunConfig, table, red_table, run_dir: Path, progress=None, only_cells=None,
+               shape_policy: str = "auto") -> dict:
+    """Every cell, resumably; then the P table. `progress(event, **info)` receives updates.
+    `shape_policy`: the shapes the cells are simulated at (`plan_shapes`); results do not depend on it."""
     from hdsl.runtime.sim import Tables
 
     tables = Tables(table, red_table)
     evaluator = Evaluator(tables, cfg.sim, pop=cfg.ga.population, items=min(cfg.stage1.chunk, cfg.ga.population * cfg.ga.episodes),
                           slots=min(cfg.stage1.chunk, cfg.ga.population * cfg.ga.episodes), team=(cfg.stage1.reds[1], cfg.stage1.blues[1]))
+    # the plan is made for the whole grid, so running some cells (--cells) or resuming changes no shape
+    plan = plan_shapes(cells(cfg), cell_episodes(cfg), shape_policy)
     todo = only_cells or cells(cfg)
     results = {}
     t0 = time.perf_counter()
@@ -325,7 +399,8 @@ def run_stage1(cfg: RunConfig, table, red_table, run_dir: Path, progress=None, o
             if progress:
                 progress("generation", reds=r, blues=b, generation=g, generations=cfg.ga.generations, best=best, mean=mean)
 
-        results[(r, b)] = run_cell(cfg, table, evaluator, r, b, cell_dir, len(cfg.sim.warehouses), on_gen)
+        shaped = replace(evaluator, team=plan.get((r, b), evaluator.team))
+        results[(r, b)] = run_cell(cfg, table, shaped, r, b, cell_dir, len(cfg.sim.warehouses), on_gen)
         if progress:
             progress("cell_done", reds=r, blues=b, result=results[(r, b)])
     ptable = write_ptable(cfg, results, run_dir / "stage1" / "ptable.json")

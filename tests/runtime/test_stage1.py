@@ -108,3 +108,61 @@ def test_bad_cli_input_exits_2(capsys, tmp_path):
     assert main(["evolve", "--out", str(tmp_path / "x"), "--cells", "9x9"]) == 2
     assert main(["evolve", "--out", str(tmp_path / "x"), "--cells", "banana"]) == 2
     assert main(["evolve", "--out", str(tmp_path / "x"), "--set", "nonsense"]) == 2
+
+
+def test_shape_plans_cover_every_cell_and_follow_the_budget():
+    from hdsl.runtime.runconfig import load_run_config
+    from hdsl.runtime.stage1 import cell_episodes, cells, plan_shapes, shape_units
+
+    grid = cells(load_run_config("paper"))
+    assert plan_shapes(grid, 10, "padded") == {c: (5, 8) for c in grid}
+    assert plan_shapes(grid, 10, "exact") == {c: c for c in grid}
+    # a small budget is not worth a second compilation; the paper's is worth one per cell
+    assert set(plan_shapes(grid, cell_episodes(load_run_config("quick"))).values()) == {(5, 8)}
+    assert plan_shapes(grid, cell_episodes(load_run_config("paper"))) == {c: c for c in grid}
+    for n in (3_000, 30_000, 300_000):
+        plan = plan_shapes(grid, n)
+        assert plan == plan_shapes(list(reversed(grid)), n)  # the plan depends on the cells, not their order
+        assert all(R >= r and B >= b for (r, b), (R, B) in plan.items())
+        # each cell at the cheapest chosen shape that holds it
+        chosen = set(plan.values())
+        assert all(shape_units(*plan[c]) == min(shape_units(*s) for s in chosen if s[0] >= c[0] and s[1] >= c[1])
+                   for c in grid)
+    sizes = [len(set(plan_shapes(grid, n).values())) for n in (1_000, 30_000, 300_000, 3_000_000)]
+    assert sizes == sorted(sizes) and sizes[0] == 1 and sizes[-1] == len(grid)
+    with pytest.raises(ValueError, match="shape policy"):
+        plan_shapes(grid, 10, "bucketed")
+
+
+def test_padding_a_cell_changes_no_outcome():
+    """Absent agents (padding) leave every outcome of the real ones as it is, bit for
+    bit, with the shipped library (whose programs read squad sizes and slots) and
+    attacker; so Stage 1's shape plan cannot change a result. (blues_lost counts
+    the absent blues, so it is compared on the real team.)"""
+    import jax
+
+    from hdsl.cli._run_common import load_tables
+    from hdsl.runtime import ga
+    from hdsl.runtime.runconfig import load_run_config
+    from hdsl.runtime.sim import Tables, episode_keys, evaluate_items
+    from hdsl.runtime.stage1 import Evaluator, ga_params
+
+    cfg = load_run_config("quick")
+    blue, red = load_tables(cfg)
+    tables = Tables(blue, red)
+    P, E = 16, 24
+    for r, b in ((1, 1), (2, 3)):
+        params = ga_params(cfg, r, b, blue, len(cfg.sim.warehouses))
+        pop = ga.init(jax.random.key(10 * r + b), ga.GAParams(**{**params.__dict__, "population": P})).population
+        keys = episode_keys(jax.random.key(5), E)
+        items = np.repeat(np.arange(P, dtype=np.int32), E), np.tile(np.arange(E), P)
+        got = {}
+        for team in (None, (3, 4)):
+            chroms = Evaluator(tables, cfg.sim, pop=P, items=P * E, slots=P * E, team=team).pad_team(pop)
+            got[team] = evaluate_items(keys[items[1]], items[0], chroms, tables, cfg.sim, slots=P * E)
+        exact, padded = got[None], got[(3, 4)]
+        assert 0 < int(np.asarray(exact.win).sum()) < P * E  # a contest, not a trivial cell
+        for field in ("win", "steps", "cause", "reds_destroyed"):
+            np.testing.assert_array_equal(np.asarray(getattr(padded, field)), np.asarray(getattr(exact, field)),
+                                          err_msg=f"{r}x{b}: {field}")
+        np.testing.assert_array_equal(np.asarray(padded.blues_lost) - (4 - b), np.asarray(exact.blues_lost))
