@@ -93,13 +93,16 @@ def main(argv=None) -> int:
             compile_by_shape[shape] = sum(compile_events.values()) - before
         return ev
 
-    policies = {}
-    for policy in args.shapes.split(","):
-        plan = plan_shapes(grid, cell_episodes(cfg), policy)
-        rows = []
-        for cell in args.cells.split(","):
-            r, b = (int(x) for x in cell.split("x"))
-            shape = plan[(r, b)]
+    names = args.shapes.split(",")
+    plans = {policy: plan_shapes(grid, cell_episodes(cfg), policy) for policy in names}
+    timed_rows: dict[str, list] = {policy: [] for policy in names}
+    for shape in sorted({plan[(int(r), int(b))] for plan in plans.values()
+                         for r, b in (c.split("x") for c in args.cells.split(","))}):
+        evaluator(shape)  # every compilation first, so none falls inside a timing
+    for cell in args.cells.split(","):  # policies interleaved cell by cell: load drift hits them alike
+        r, b = (int(x) for x in cell.split("x"))
+        for policy in names:
+            shape = plans[policy][(r, b)]
             ev = evaluator(shape)
             params = ga_params(cfg, r, b, blue, len(cfg.sim.warehouses))
             params = ga.GAParams(**{**params.__dict__, "population": n_pop})
@@ -112,13 +115,18 @@ def main(argv=None) -> int:
             nxt = ga.ask(jax.random.key(3), state, params)
             t_gen = time.perf_counter() - t0
             assert nxt.hid.shape == (n_pop, b)
-            rows.append({"cell": f"{r}x{b}", "shape": f"{shape[0]}x{shape[1]}", "population_timed": n_pop,
-                         "episodes": n_pop * E, "generation_s": round(t_gen / (n_pop / P), 2),
-                         "evaluation_s_timed": round(t_eval, 2), "ga_s_timed": round(t_gen - t_eval, 4),
-                         "episodes_per_s": round(n_pop * E / t_eval, 1), "win_rate": round(float(np.mean(wins)) / E, 4),
-                         "wins_sum": int(np.sum(wins)),
-                         "compile_s_during": round(sum(compile_events.values()) - before, 2)})
-            print(f"  {policy}: {rows[-1]}", file=sys.stderr, flush=True)
+            timed_rows[policy].append({
+                "cell": f"{r}x{b}", "shape": f"{shape[0]}x{shape[1]}", "population_timed": n_pop,
+                "episodes": n_pop * E, "generation_s": round(t_gen / (n_pop / P), 2),
+                "evaluation_s_timed": round(t_eval, 2), "ga_s_timed": round(t_gen - t_eval, 4),
+                "episodes_per_s": round(n_pop * E / t_eval, 1), "win_rate": round(float(np.mean(wins)) / E, 4),
+                "wins_sum": int(np.sum(wins)), "compile_s_during": round(sum(compile_events.values()) - before, 2),
+                "load_1min": round(os.getloadavg()[0], 2)})
+            print(f"  {policy}: {timed_rows[policy][-1]}", file=sys.stderr, flush=True)
+
+    policies = {}
+    for policy in names:
+        plan, rows = plans[policy], timed_rows[policy]
         # a generation's seconds as a + c * shape_units(shape), fitted by least squares to the timed cells
         # (one shape only: the mean), then predicted for every cell of the grid at its planned shape
         units = np.array([shape_units(*plan[tuple(int(x) for x in row["cell"].split("x"))]) for row in rows], float)

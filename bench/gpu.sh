@@ -39,7 +39,7 @@ EOF
   episodes=$chunk
   sim_args=(--scenario 10x15 --episodes "$episodes" --chunk "$chunk" --oo-seconds 2 --numpy-seconds 20
             --hdsl-seconds 60)
-  ga_args=(--cells 1x1,3x6,5x8 --slots 65536)
+  ga_args=(--cells 1x1,5x8 --shapes padded,auto --slots 65536)  # two compilations (5x8, 1x1)
   sim_limit=300; ga_limit=150
 else
   # CPU: a dry run of the same steps, small (the full CPU figures come from bench/sim.py and bench/ga.py)

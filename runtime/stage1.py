@@ -87,17 +87,18 @@ def chromosome_from(arrays: dict, prefix: str, n_reds: int) -> Chromosome:
 # the draw uniforms and every set reduction of the real agents are the same
 # (tests/runtime/test_stage1.py checks it cell by cell), but an episode costs
 # what its padded shape costs, and every distinct shape is one more compilation
-# of the simulator. The cost model, fitted to timings of one cell's episodes at
-# several shapes (docs/simulator.md, "Stage 1's shapes"): an episode at shape
-# R x B costs SHAPE_UNITS(R, B) = 8 + R + B + R*B units, and one compilation
-# COMPILE_UNITS units (~20 s of compilation against ~3.6 us a unit on the
-# 2-core CPU).
-COMPILE_UNITS = 5_000_000
+# of the simulator. The cost model, fitted to whole paper-budget generations of
+# seven cells at their own shape and padded to 5 x 8 (bench/ga.py; numbers in
+# docs/simulator.md, "Stage 1's shapes"): an episode at shape R x B costs
+# shape_units(R, B) = 24 + R + B + R*B units (the 24: a step's costs that do
+# not grow with the team), and one compilation COMPILE_UNITS units (~25 s of
+# compilation at ~1.7 us a unit on the 2-core CPU).
+COMPILE_UNITS = 15_000_000
 
 
 def shape_units(reds: int, blues: int) -> int:
     """The modelled cost of one episode simulated at shape reds x blues (units)."""
-    return 8 + reds + blues + reds * blues
+    return 24 + reds + blues + reds * blues
 
 
 def plan_shapes(cell_list, episodes_per_cell: int, policy: str = "auto",

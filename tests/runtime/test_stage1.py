@@ -128,7 +128,7 @@ def test_shape_plans_cover_every_cell_and_follow_the_budget():
         chosen = set(plan.values())
         assert all(shape_units(*plan[c]) == min(shape_units(*s) for s in chosen if s[0] >= c[0] and s[1] >= c[1])
                    for c in grid)
-    sizes = [len(set(plan_shapes(grid, n).values())) for n in (1_000, 30_000, 300_000, 3_000_000)]
+    sizes = [len(set(plan_shapes(grid, n).values())) for n in (1_000, 300_000, 3_000_000, 30_000_000)]
     assert sizes == sorted(sizes) and sizes[0] == 1 and sizes[-1] == len(grid)
     with pytest.raises(ValueError, match="shape policy"):
         plan_shapes(grid, 10, "bucketed")
