@@ -10,6 +10,7 @@ moment with destroyed drones muted (Figure 1b), and an animated GIF.
 from __future__ import annotations
 
 import io
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -143,11 +144,11 @@ def animation_gif(tr: Trace, path: Path, fps: int = 15, max_frames: int = 120) -
         _frame(ax, tr, int(t), False, f"t = {t * tr.dt:.1f} s  {label}")
 
     anim = FuncAnimation(fig, draw, frames=frames)
-    tmp = Path(path).with_suffix(".tmp.gif")
-    anim.save(str(tmp), writer=PillowWriter(fps=fps))
-    plt.close(fig)
-    data = tmp.read_bytes()
-    tmp.unlink()
+    with tempfile.TemporaryDirectory() as scratch:  # private to this process (several may render the same run)
+        tmp = Path(scratch) / "animation.gif"
+        anim.save(str(tmp), writer=PillowWriter(fps=fps))
+        plt.close(fig)
+        data = tmp.read_bytes()
     _write_bytes(Path(path), data)
     return Path(path)
 

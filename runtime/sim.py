@@ -24,7 +24,8 @@ numbers). The last two run on a pool of `chunk` episode slots: slots step
 together in blocks of `block` steps, and after each block every slot whose
 episode has ended is refilled with the next episode of the work list, so a
 finished episode costs nothing but the rest of its block, and memory is bounded
-by the pool size. The work list is spread over all local devices; on a CPU,
+by the pool size. The work list is spread over all devices (in a multi-process
+launch, every process's: runtime/distributed.py); on a CPU,
 the commands ask JAX for one device per core first (runtime/devices.py), so
 every core simulates its own part of the list.
 
@@ -52,7 +53,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
-from jax.sharding import Mesh, PartitionSpec
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from hdsl.compiler.prelude import Intent, TeamView
 from hdsl.runtime.chromosome import (
@@ -659,6 +660,8 @@ def _run_items(item_keys, item_pop, population, attackers, *, tables, config, sl
         run, mesh=mesh, in_specs=(spec, spec, PartitionSpec(), PartitionSpec()),
         out_specs=spec, check_vma=False,
     )(deal(item_keys), deal(item_pop), population, attackers)
+    if mesh.is_multi_process:  # every process gets every outcome (an all-gather; runtime/distributed.py)
+        out = lax.with_sharding_constraint(out, NamedSharding(mesh, PartitionSpec()))
     return jax.tree_util.tree_map(undeal, out)
 
 
@@ -682,7 +685,9 @@ _MESHES: dict[tuple, Mesh] = {}
 
 
 def _mesh(devices) -> Mesh | None:
-    devices = tuple(jax.local_devices() if devices is None else devices)
+    """The 1-D mesh "d" over `devices` (default: every device of every process of the
+    launch, jax.devices(); one process: its own devices), or None for one device."""
+    devices = tuple(jax.devices() if devices is None else devices)
     if len(devices) <= 1:
         return None
     ids = tuple(d.id for d in devices)
@@ -704,7 +709,7 @@ def evaluate_population(key: jax.Array, chromosomes: Chromosome, n_episodes: int
       CPU for the shipped table (docs/simulator.md); an accelerator wants far
       more (tens of thousands). block: steps between refills of the pool; a
       finished episode idles for at most block - 1 steps. devices: where to run
-      (default: all local devices); the P * E work list is dealt over them
+      (default: all devices, jax.devices()); the P * E work list is dealt over them
       (see _run_items), each with a pool of chunk // devices slots.
       Results do not depend on chunk, block or the number of devices."""
     if n_episodes < 1:
@@ -752,7 +757,7 @@ def pool_slots(slots: int, devices: Any = None) -> int:
     preset's Stage 1 (bench/ga.py, 1,024 x 128 episodes a generation, padded 5x8):
     65,536 slots, 19.1 s (1x1) and 51.1 s (5x8) a generation; 512 slots, 7.8 s and
     14.7 s, with the same outcomes."""
-    devices = tuple(jax.local_devices() if devices is None else devices)
+    devices = tuple(jax.devices() if devices is None else devices)
     if devices and all(d.platform == "cpu" for d in devices):
         return min(slots, CPU_POOL_SLOTS)
     return slots

@@ -2,7 +2,9 @@
 
 Every file is written to a temporary name in the same directory, fsynced and
 renamed over the target, so a killed process leaves either the old file or the
-new one, never half of one. Reading validates: a corrupt or foreign file is a
+new one, never half of one. In a multi-process launch only process 0 writes
+(runtime/distributed.py); the others compute the same bytes and skip the write.
+Reading validates: a corrupt or foreign file is a
 `StorageError` with a clear message, and nothing earlier is deleted.
 """
 
@@ -19,6 +21,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from hdsl.dsl.errors import UserError
+from hdsl.runtime.distributed import is_writer
 
 FORMAT = "hdsl-run/1"
 
@@ -45,6 +48,8 @@ def atomic_write_bytes(path, data: bytes) -> None:
 
 
 def _write_bytes(path: Path, data: bytes) -> None:
+    if not is_writer():  # another process of a multi-process launch writes the run directory
+        return
     try:
         atomic_write_bytes(path, data)
     except OSError as exc:
@@ -118,3 +123,27 @@ def open_run(directory, manifest: Mapping[str, Any]) -> Path:
         raise StorageError(f"{d}: exists and is not an hdsl run directory; refusing to write into it")
     write_json(mf, {"format": FORMAT, **manifest})
     return d
+
+
+def open_run_shared(directory, manifest: Mapping[str, Any], config: Any = None) -> Path:
+    """`open_run` (then config.json, when given) for a run of one process or of a
+    multi-process launch. In a launch process 0 creates or checks the directory
+    first and the others check it after, so no process reads it half-made; a
+    process that cannot see what process 0 wrote (the directory is not on a
+    shared filesystem) stops every process with that message."""
+    from hdsl.runtime import distributed
+
+    def step() -> Path:
+        d = open_run(directory, manifest)
+        if config is not None:
+            write_json(d / "config.json", config)
+        return d
+
+    def sees() -> str | None:
+        mf = Path(directory) / "run.json"
+        if mf.is_file():
+            return None
+        return (f"process {distributed.process_index()} cannot see {mf}, which process 0 wrote: the run directory must be "
+                f"on a filesystem every process of the launch shares")
+
+    return distributed.writer_first(step, sees)

@@ -1,7 +1,8 @@
 """The ``hdslc`` command line: the only place in hdsl that prints or picks an exit code.
 
 Exit codes: 0 clean, 1 diagnostics found, 2 usage / config / IO error
-(any ``hdsl.UserError``), 3 internal error (a bug in hdsl: please report it);
+(any ``hdsl.UserError``), 3 internal error (a bug in hdsl: please report it),
+4 another process of a multi-process launch was lost (rerun to resume);
 ``exit_status`` is the one place that maps exceptions to them.
 """
 
@@ -79,8 +80,8 @@ def exit_status(exc: BaseException) -> tuple[int, str]:
     or any other exception is a bug: exit 3 with the traceback."""
     if isinstance(exc, KeyboardInterrupt):
         return 130, "interrupted"
-    if isinstance(exc, UserError):
-        return EXIT_USAGE, str(exc)
+    if isinstance(exc, UserError):  # a lost process of a multi-process launch: its own code (4)
+        return getattr(exc, "exit_code", EXIT_USAGE), str(exc)
     trace = "".join(traceback.format_exception(exc))
     return EXIT_INTERNAL, ("internal error: hdslc crashed. This is a bug in hdsl; please report it with the trace below.\n" + trace)
 

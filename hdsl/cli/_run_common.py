@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+import sys
 
 from hdsl.cli._common import UsageError
 
@@ -18,18 +19,84 @@ def add_config_flags(p, default_out: str) -> None:
     p.add_argument("--seed", type=int, help="the seed (overrides the config's)")
     p.add_argument("--out", default=default_out, metavar="DIR", help=f"run directory (default: {default_out}); running again resumes it")
     p.add_argument("--heuristics", action="append", default=[], metavar="DIR", help="extra .hdsl heuristics folder (repeatable)")
+    add_launch_flags(p)
 
 
-def load_config(args):
+def add_launch_flags(p) -> None:
+    from hdsl.runtime.distributed import DEFAULT_CONNECT_TIMEOUT, DEFAULT_PEER_TIMEOUT
+
+    g = p.add_argument_group("multi-process launch (jax.distributed; docs/scaling.md)",
+                             "Start the same command once per process, each with its own --process-id; the work is "
+                             "spread over every process's devices and process 0 writes --out, which every process must "
+                             "see (a shared filesystem). Under srun or mpirun the three values come from the launcher.")
+    g.add_argument("--coordinator", metavar="HOST:PORT", help="host of process 0 and a free port, the same for every process")
+    g.add_argument("--num-processes", metavar="N", help="how many processes the launch has")
+    g.add_argument("--process-id", metavar="I", help="this process's id, 0 .. N-1 (0 writes the run directory)")
+    g.add_argument("--connect-timeout", metavar="S", default=DEFAULT_CONNECT_TIMEOUT,
+                   help=f"seconds to wait for every process to connect (default: {DEFAULT_CONNECT_TIMEOUT})")
+    g.add_argument("--peer-timeout", metavar="S", default=DEFAULT_PEER_TIMEOUT,
+                   help=f"seconds of silence after which a process counts as dead (default: {DEFAULT_PEER_TIMEOUT})")
+
+
+def load_config(args, ui=None):
     """The run's settings; also asks JAX for one CPU device per core (runtime/devices.py)
-    before anything has started JAX, so the evaluation uses every core."""
+    before anything has started JAX, so the evaluation uses every core, and joins a
+    multi-process launch when the flags or the launcher's environment ask for one
+    (runtime/distributed.py). Every value is checked before any work starts."""
+    from hdsl.runtime import distributed
     from hdsl.runtime.devices import use_cpu_cores
     from hdsl.runtime.runconfig import load_run_config
 
-    use_cpu_cores()  # DeviceConfigError, ConfigError: user errors, exit 2 (hdsl.cli.exit_status)
+    launch = distributed.resolve(args.coordinator, args.num_processes, args.process_id,
+                                 connect_timeout=args.connect_timeout, peer_timeout=args.peer_timeout)
     cfg = load_run_config(args.preset, args.config, args.overrides, args.seed)
     red_paths(cfg)  # an unknown attacker is a config error now, not after Stage 1 has started
+    use_cpu_cores()  # DeviceConfigError, ConfigError: user errors, exit 2 (hdsl.cli.exit_status)
+    if launch is not None:
+        distributed.start(launch, on_lost=_on_lost(args, ui))
+        if ui is not None and not distributed.is_writer():  # one process prints (and writes)
+            ui.quiet, ui.json = True, False
     return cfg
+
+
+def _on_lost(args, ui):
+    """What the peer watchdog does when another process stops answering: the message, exit 4."""
+    import os
+
+    from hdsl.runtime.distributed import EXIT_LOST
+
+    def lost(message: str) -> None:
+        sys.stderr.write(f"hdslc {args.command}: {message}\n")
+        sys.stderr.flush()
+        os._exit(EXIT_LOST)  # the main thread may be blocked in a collective: nothing else would end it
+
+    return lost
+
+
+def multi_process(command):
+    """A run command that may be one process of a launch: a collective that fails
+    because another process is gone becomes a ProcessLostError (exit 4, a clear
+    message), and every process leaves the launch in order (distributed.finish)."""
+    import functools
+
+    @functools.wraps(command)
+    def wrapped(args, ui):
+        from hdsl.runtime import distributed
+
+        ok = False
+        try:
+            code = command(args, ui)
+            ok = True
+            return code
+        except Exception as exc:
+            lost = distributed.lost_contact(exc)
+            if lost is not None:
+                raise lost from None
+            raise
+        finally:
+            distributed.finish(timeout=60.0 if ok else 10.0)
+
+    return wrapped
 
 
 def red_paths(cfg) -> list[str]:
@@ -47,6 +114,15 @@ def red_paths(cfg) -> list[str]:
         what = f"no such file {red}" if red.endswith(".hdsl") else f"no shipped attacker '{red}' (shipped: {shipped})"
         raise ConfigError(f"sim.red_program: {what}; give a shipped attacker's name or an .hdsl file")
     return [str(path)]
+
+
+def open_run_dir(out, cfg, blue, red):
+    """The run directory, opened (or checked, when it exists) and config.json written;
+    in a launch, by process 0, then checked by every process (runtime/storage.py)."""
+    from hdsl.runtime.storage import open_run_shared
+
+    manifest = {"table": blue.hash, "attacker": red.hash, "stage1_config": cfg.digest("seed", "sim", "ga", "stage1")}
+    return open_run_shared(out, manifest, cfg.to_dict())
 
 
 def load_tables(cfg, extra_dirs=()):

@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 from hdsl.cli._common import EXIT_OK, UsageError, add_output_flags
-from hdsl.cli._run_common import add_config_flags, load_config, load_tables, parse_cells
+from hdsl.cli._run_common import add_config_flags, load_config, load_tables, multi_process, open_run_dir, parse_cells
 
 EXAMPLES = """\
 examples:
@@ -27,8 +27,9 @@ def add_parser(sub) -> None:
     p.set_defaults(func=run)
 
 
+@multi_process
 def run(args, ui) -> int:
-    cfg = load_config(args)
+    cfg = load_config(args, ui)
     only = None
     if args.cells:
         (r0, r1), (b0, b1) = parse_cells(args.cells)
@@ -37,11 +38,8 @@ def run(args, ui) -> int:
             raise UsageError(f"--cells {args.cells}: outside the configured grid {R0}-{R1}x{B0}-{B1} (set stage1.reds / stage1.blues)")
         only = [(r, b) for r in range(r0, r1 + 1) for b in range(b0, b1 + 1)]
     blue, red = load_tables(cfg, args.heuristics)
-    from hdsl.runtime.storage import open_run, write_json
-
     out = Path(args.out)  # a StorageError exits 2 (hdsl.cli.exit_status)
-    open_run(out, {"table": blue.hash, "attacker": red.hash, "stage1_config": cfg.digest("seed", "sim", "ga", "stage1")})
-    write_json(out / "config.json", cfg.to_dict())
+    open_run_dir(out, cfg, blue, red)
     result = _evolve(cfg, blue, red, out, ui, only)
     summary = _summary(cfg, result)
     if ui.json:

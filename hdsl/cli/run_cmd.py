@@ -7,7 +7,7 @@ import time
 from pathlib import Path
 
 from hdsl.cli._common import EXIT_OK, EXIT_USAGE, add_output_flags
-from hdsl.cli._run_common import add_config_flags, load_config, load_tables
+from hdsl.cli._run_common import add_config_flags, load_config, load_tables, multi_process, open_run_dir
 
 EXAMPLES = """\
 examples:
@@ -28,20 +28,23 @@ def add_parser(sub) -> None:
     p.set_defaults(func=run)
 
 
+@multi_process
 def run(args, ui) -> int:
-    cfg = load_config(args)
+    cfg = load_config(args, ui)
     blue, red = load_tables(cfg, args.heuristics)
     from hdsl.cli.evolve_cmd import _evolve
+    from hdsl.runtime import distributed
     from hdsl.runtime.report import paper_rows
-    from hdsl.runtime.storage import StorageError, open_run, write_json
+    from hdsl.runtime.storage import StorageError, write_json
 
     out = Path(args.out)
     t0 = time.perf_counter()
     try:
-        open_run(out, {"table": blue.hash, "attacker": red.hash, "stage1_config": cfg.digest("seed", "sim", "ga", "stage1")})
-        write_json(out / "config.json", cfg.to_dict())
+        open_run_dir(out, cfg, blue, red)
         stage1 = _evolve(cfg, blue, red, out, ui)
+        distributed.barrier("hdsl-stage1")  # Stage 1's files are all written before any process reads them
         results = _pipeline(cfg, blue, red, out, ui)
+        distributed.barrier("hdsl-pipeline")
         wall = time.perf_counter() - t0
         rows = summary_rows(results)
         report = _report(cfg, blue, red, out, results, rows, wall)
