@@ -173,25 +173,26 @@ class _State:
     finishing: threading.Event | None = None
 
 
-_STATE: _State | None = None
+_STATE: _State | None = None  # while in a launch (start .. finish)
+_ROLE = (0, 1)  # (process id, process count) of the launch this process joined; kept after finish
 
 
 def active() -> bool:
-    """True in a process of a multi-process launch (after `start`)."""
+    """True in a process of a multi-process launch (after `start`, before `finish`)."""
     return _STATE is not None
 
 
 def process_index() -> int:
-    return _STATE.launch.process_id if _STATE else 0
+    return _ROLE[0]
 
 
 def process_count() -> int:
-    return _STATE.launch.num_processes if _STATE else 1
+    return _ROLE[1]
 
 
 def is_writer() -> bool:
     """Whether this process writes the run directory: process 0, or the only process."""
-    return _STATE is None or _STATE.launch.process_id == 0
+    return _ROLE[0] == 0
 
 
 def _default_on_lost(message: str) -> None:
@@ -252,7 +253,9 @@ def start(launch: Launch | None, on_lost: Callable[[str], None] | None = None) -
             f"(--connect-timeout to wait longer)")
     if failure:
         raise DistributedError(f"{launch.describe()}: cannot join the launch: {_first_line(failure[0])}") from None
+    global _ROLE
     _STATE = _State(launch, jax_distributed.global_state.client, finishing=threading.Event())
+    _ROLE = (launch.process_id, launch.num_processes)
     if jax.process_count() != launch.num_processes:  # pragma: no cover - JAX guarantees this
         raise DistributedError(f"JAX sees {jax.process_count()} processes, not {launch.num_processes}")
     if watch:
@@ -387,24 +390,36 @@ def barrier(name: str) -> None:
     multihost_utils.sync_global_devices(name)
 
 
-def finish(timeout: float = 30.0) -> None:
+def finish(timeout: float = 30.0, lost: bool = False) -> None:
     """Leave the launch in order: every process meets at a barrier of the
     coordination service (at most `timeout` s, so a process that is gone costs no
     more), then the others disconnect and process 0, which hosts the service,
-    waits (at most `timeout` s) for them to go before it does."""
+    waits (at most `timeout` s) for them to go before it does. lost: a process is
+    known to be gone, so nobody is waited for. Without the watchdog (an older JAX)
+    this is JAX's own shutdown, whose barrier does the same."""
     global _STATE
     state = _STATE
     if state is None:
         return
+    _STATE = None
     state.finishing.set()
-    launch, client = state.launch, state.client
-    ids = list(range(launch.num_processes))
-    try:
-        client.wait_at_barrier("hdsl-finish", int(timeout * 1000))
-    except Exception:  # noqa: BLE001 - a process is gone: leave anyway
-        pass
     import jax
 
+    if state.watchdog is None:
+        try:
+            jax.distributed.shutdown()
+        except Exception:  # noqa: BLE001 - leaving anyway
+            pass
+        return
+    launch, client = state.launch, state.client
+    ids = list(range(launch.num_processes))
+    if lost:
+        timeout = 0.0
+    else:
+        try:
+            client.wait_at_barrier("hdsl-finish", int(timeout * 1000))
+        except Exception:  # noqa: BLE001 - a process is gone: leave anyway
+            pass
     if launch.process_id != 0:
         try:
             jax.distributed.shutdown()
@@ -423,7 +438,6 @@ def finish(timeout: float = 30.0) -> None:
             jax.distributed.shutdown()
         except Exception:  # noqa: BLE001
             pass
-    _STATE = None
 
 
 __all__ = ["DEFAULT_CONNECT_TIMEOUT", "DEFAULT_PEER_TIMEOUT", "EXIT_LOST", "DistributedError", "Launch", "ProcessLostError",

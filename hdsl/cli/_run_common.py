@@ -83,7 +83,7 @@ def multi_process(command):
     def wrapped(args, ui):
         from hdsl.runtime import distributed
 
-        ok = False
+        ok, lost = False, None
         try:
             code = command(args, ui)
             ok = True
@@ -94,7 +94,7 @@ def multi_process(command):
                 raise lost from None
             raise
         finally:
-            distributed.finish(timeout=60.0 if ok else 10.0)
+            distributed.finish(timeout=60.0 if ok else 10.0, lost=lost is not None)
 
     return wrapped
 
