@@ -276,11 +276,39 @@ def _tables(cfg: RunConfig, blue: HeuristicTable | None, red: HeuristicTable | N
     return blue, red
 
 
-def _open(cfg: RunConfig, out: Path, blue: HeuristicTable, red: HeuristicTable) -> None:
-    from hdsl.runtime.storage import open_run, write_json
+def launch(coordinator: str | None = None, num_processes: int | None = None, process_id: int | None = None, *,
+           connect_timeout: int | None = None, peer_timeout: int | None = None) -> bool:
+    """Join a multi-process launch (``jax.distributed``), as ``hdslc run --coordinator
+    HOST:PORT --num-processes N --process-id I`` does; missing values come from srun or
+    mpirun. Call it first, before anything starts JAX (after ``use_cpu_cores`` on a CPU),
+    in every process with the same program. ``evolve`` and ``run`` then spread their
+    work over every process's devices, process 0 alone writes the run directory (a
+    shared filesystem), and every process returns the same results. Returns False
+    when there is nothing to join (one process). Raises ``DistributedError`` (a
+    ``UserError``) for a bad value or when not every process connects within
+    ``connect_timeout`` s. A process that stops answering for ``peer_timeout`` s ends
+    the others (message on stderr, exit code 4). Call ``leave()`` at the end."""
+    from hdsl.runtime import distributed
 
-    open_run(out, {"table": blue.hash, "attacker": red.hash, "stage1_config": cfg.digest("seed", "sim", "ga", "stage1")})
-    write_json(out / "config.json", cfg.to_dict())
+    found = distributed.resolve(coordinator, num_processes, process_id, connect_timeout=connect_timeout,
+                                peer_timeout=peer_timeout)
+    distributed.start(found)
+    return found is not None
+
+
+def leave() -> None:
+    """Leave the launch ``launch()`` joined, in order (process 0, which hosts the
+    coordination service, last); nothing to do for a single process."""
+    from hdsl.runtime import distributed
+
+    distributed.finish()
+
+
+def _open(cfg: RunConfig, out: Path, blue: HeuristicTable, red: HeuristicTable) -> None:
+    from hdsl.runtime.storage import open_run_shared
+
+    manifest = {"table": blue.hash, "attacker": red.hash, "stage1_config": cfg.digest("seed", "sim", "ga", "stage1")}
+    open_run_shared(out, manifest, cfg.to_dict())
 
 
 def evolve(cfg: RunConfig, out: PathLike, *, blue: HeuristicTable | None = None, red: HeuristicTable | None = None,
@@ -329,10 +357,12 @@ def run(cfg: RunConfig, out: PathLike, *, blue: HeuristicTable | None = None, re
     Stage 1 (reused when finished in ``out``), then for every scenario of
     ``cfg.pipeline`` Stages 2-4 and the baselines. Returns ``{(reds, ratio): result}``
     with ``result["methods"][name]`` the held-out win rates of each method."""
+    from hdsl.runtime import distributed
     from hdsl.runtime.pipeline import run_pipeline
 
     blue, red = _tables(cfg, blue, red)
     evolve(cfg, out, blue=blue, red=red, progress=progress)
+    distributed.barrier("hdsl-stage1")  # in a launch: Stage 1's files are written before any process reads them
     return run_pipeline(cfg, blue, red, Path(out), progress=progress)
 
 
@@ -409,7 +439,7 @@ def generate(base_url: str, model: str, out_dir: PathLike, *, api_key: str | Non
 # In the order of a study (docs/api.md follows it).
 __all__ = [
     "load", "check", "compile", "attacker", "source", "certify", "example_view", "reference_act",
-    "config", "use_cpu_cores", "team", "simulate", "render", "evolve", "allocate", "load_ptable", "run",
+    "config", "use_cpu_cores", "launch", "leave", "team", "simulate", "render", "evolve", "allocate", "load_ptable", "run",
     "prompt", "ingest", "generate",
     "Library", "Simulation", "Rendering", "HdslError", "UserError", "InternalError",
 ]
