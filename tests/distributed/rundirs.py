@@ -15,7 +15,7 @@ import numpy as np
 #: The wall-clock fields, the only content allowed to differ between two runs of one seed.
 WALL_CLOCK_KEYS = {"seconds", "wall_seconds", "stage1_seconds"}
 #: index.html states the run's wall time once ("... in 12 s" style numbers next to these words).
-_HTML_WALL = re.compile(r"(wall[^<\d]{0,40})\d[\d.,]*")
+_HTML_WALL = re.compile(r"(wall[^<\d]{0,40})\d[\d.,]*", re.IGNORECASE)
 
 
 def _strip(obj):

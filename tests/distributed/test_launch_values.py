@@ -115,3 +115,8 @@ def test_the_comparison_sees_every_difference_but_the_wall_clock(tmp_path):
     (e / "a.png").write_bytes(b"PNG")
     (e / "extra.json").write_text("{}")
     assert rundirs.differences(a, e) == [f"only in {e}: extra.json", "differs: a.png"]
+    (a / "index.html").write_text("<p>Wall-clock 63 s. 16 held-out episodes</p>")
+    (e / "index.html").write_text("<p>Wall-clock 177 s. 16 held-out episodes</p>")
+    assert "differs: index.html" not in rundirs.differences(a, e)  # the report's wall time is masked
+    (e / "index.html").write_text("<p>Wall-clock 177 s. 17 held-out episodes</p>")
+    assert "differs: index.html" in rundirs.differences(a, e)  # nothing else is
