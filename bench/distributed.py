@@ -57,7 +57,8 @@ def run_layout(processes: int, devices: int, out: Path, extra: list[str]) -> dic
     for p, (_, err) in zip(procs, outs):
         if p.returncode != 0:
             raise SystemExit(f"{processes} x {devices}: exit {p.returncode}\n{err[-3000:]}")
-    summary = json.loads(outs[0][0])
+    text = outs[0][0]
+    summary = json.loads(text[text.index("{"):])  # Gloo's C++ code prints a line to stdout when it connects
     return {"processes": processes, "devices_per_process": devices, "devices": processes * devices,
             "wall_s": round(wall, 2), "stage1_s": round(float(summary["seconds"]), 2), "cells": len(summary["cells"])}
 
