@@ -306,10 +306,10 @@ table{{border-collapse:collapse;margin:0.5em 0 1.5em}}td,th{{border:1px solid #c
 th{{background:#f3f3f3}}img{{max-width:100%}}figure{{margin:1.5em 0}}figcaption{{font-size:0.9em;color:#444;max-width:60em}}
 pre{{background:#f6f6f6;padding:1em;overflow:auto}}ol.h{{columns:3}}</style></head><body>
 <h1>hdsl run report</h1>
-<p>Wall-clock {wall_s:.0f} s. Every win rate below is measured on {pc.heldout_episodes} held-out episodes per scenario,
-the same episodes for every method. Each method's best and top-10% were chosen before that, on the episodes it was trained
-on plus {pc.validation_episodes} validation episodes shared by every method, so no number here is picked on the episodes
-that report it. Brackets are 95% Wilson intervals.</p>
+<p>Wall-clock {wall_s:.0f} s (this invocation's: a resumed run counts only its own time). Every win rate below is measured on {pc.heldout_episodes} held-out episodes per scenario,
+the same episodes for every method. Each method's best and top-10% were chosen before that: shortlisted on the episodes it
+was trained on, then raced on validation episodes shared by every method ({pc.validation_episodes} a pass, three passes),
+so no number here is picked on the episodes that report it. Brackets are 95% Wilson intervals.</p>
 <h2>Held-out win rates</h2>{summary}
 <h2>Paired comparisons</h2>
 <p>Differences between methods on the same held-out episodes, with 95% paired bootstrap intervals ({pc.bootstrap} resamples

@@ -138,8 +138,8 @@ def _report(cfg, blue, red, out, results, rows, wall):
     from hdsl.runtime.storage import read_arrays
 
     rdir = out / "report"
-    sel = (f"chosen on training + {cfg.pipeline.validation_episodes} validation episodes, measured on "
-           f"{cfg.pipeline.heldout_episodes} held-out episodes")
+    sel = (f"shortlisted on training episodes, chosen in a race of {cfg.pipeline.validation_episodes} validation episodes "
+           f"a pass, measured on {cfg.pipeline.heldout_episodes} held-out episodes")
     figures = [
         (report.pipeline_heatmaps(cfg, results, rdir),
          f"Figure 5. Held-out win rate over the grid of scenarios (rows: R reds; columns: B/R), for the GA baseline, "
