@@ -15,15 +15,18 @@ Per scenario (pipeline/R{R}_B{B}/), all described in docs/pipeline.md:
   w_obs = the attributed win rate over them (`pipeline.refinement =
   "accumulate"`, the paper). The refined w are the next round's sampling
   weights; the fittest 20% of distinct chromosomes so far are carried into each
-  round and re-evaluated, so their evidence accumulates.
+  round and re-evaluated, so their evidence accumulates. The other new
+  chromosomes are `pipeline.proposal`: by default half swaps (an elite with one
+  group's member replaced) and half drawn from MemberModel, an additive model
+  of the members' effects (Thompson sampling).
 - Baselines: a random population; the Stage 1 GA's own settings run directly on
   the large scenario (the paper's baseline); and a GA with the episode budget of
   Stages 3-4 (matched budget).
 
-Selection is honest: each method's candidates are ranked on the episodes they
-were trained on (pooled over every round they played), its shortlist is
-re-evaluated on validation episodes shared by every method, and its best and
-top-10% are chosen on training + validation. Only then are they measured on the
+Selection is honest: each method's candidates are shortlisted on the episodes
+they were trained on (pooled over every round they played), the shortlist is
+raced on validation episodes shared by every method, and its best and top-10%
+are chosen on the validation wins alone. Only then are they measured on the
 held-out episodes (one key per scenario, the same for every method), and the
 methods compared pairwise on those same episodes with paired bootstrap
 intervals on the difference.
@@ -43,7 +46,7 @@ import numpy as np
 from hdsl.runtime import dp, ga
 from hdsl.runtime.chromosome import FIELDS, INT_GENE_SPAN, Chromosome, random_population, take
 from hdsl.runtime.runconfig import GAConfig, RunConfig
-from hdsl.runtime.stage1 import Evaluator, evolve, smoothed, wilson
+from hdsl.runtime.stage1 import Evaluator, cell_episodes, cells, evolve, smoothed, wilson
 from hdsl.runtime.storage import StorageError, read_arrays, read_json, write_arrays, write_json
 
 ELITE_FRACTION = 0.2
@@ -287,8 +290,8 @@ def fit_members(cands: list["Candidate"], libs: dict) -> MemberModel:
     Gaussian approximation: each team's rate has variance p(1-p)/episodes (p the pooled rate),
     each effect the prior N(0, MEMBER_SD^2) (members of a played cell that were never played
     keep it), the intercept a flat prior."""
-    cells = sorted({(r, b) for c in cands for r, b, j in c.used if j >= 0})
-    keys = [(r, b, j) for r, b in cells for j in range(len(libs[(r, b)].w))]
+    played = sorted({(r, b) for c in cands for r, b, j in c.used if j >= 0})
+    keys = [(r, b, j) for r, b in played for j in range(len(libs[(r, b)].w))]
     index = {m: i + 1 for i, m in enumerate(keys)}
     x = np.zeros((len(cands), len(keys) + 1))
     x[:, 0] = 1.0
@@ -470,11 +473,7 @@ def ordering_holds(comparisons: dict) -> bool:
 def stage1_episodes(cfg: RunConfig) -> int:
     """Simulated episodes of the whole Stage 1 (every cell): the GA, the library
     re-evaluation, the held-out P(r, b) and the Figure 3 statistics."""
-    (r0, r1), (b0, b1) = cfg.stage1.reds, cfg.stage1.blues
-    cells = (r1 - r0 + 1) * (b1 - b0 + 1)
-    g, s = cfg.ga, cfg.stage1
-    stats = 2 * n_top(g.population) * s.reeval_episodes
-    return cells * (g.population * g.generations * g.episodes + s.library * s.reeval_episodes + s.table_episodes + stats)
+    return len(cells(cfg)) * cell_episodes(cfg)
 
 
 def matched_generations(cfg: RunConfig) -> int:

@@ -37,9 +37,6 @@ from hdsl.runtime.chromosome import FIELDS, Chromosome, take
 from hdsl.runtime.runconfig import RunConfig
 from hdsl.runtime.storage import StorageError, read_arrays, read_json, write_arrays, write_json
 
-_CHROM_FIELDS = FIELDS
-
-
 # ---------------------------------------------------------------- statistics
 
 
@@ -69,12 +66,12 @@ def cell_key(seed: int, reds: int, blues: int) -> jax.Array:
 
 
 def chromosome_arrays(c: Chromosome, prefix: str = "") -> dict[str, np.ndarray]:
-    return {prefix + f: np.asarray(getattr(c, f)) for f in _CHROM_FIELDS}
+    return {prefix + f: np.asarray(getattr(c, f)) for f in FIELDS}
 
 
 def chromosome_from(arrays: dict, prefix: str, n_reds: int) -> Chromosome:
     try:
-        return Chromosome(*(jnp.asarray(arrays[prefix + f]) for f in _CHROM_FIELDS), n_reds=n_reds)
+        return Chromosome(*(jnp.asarray(arrays[prefix + f]) for f in FIELDS), n_reds=n_reds)
     except KeyError as exc:
         raise StorageError(f"checkpoint lacks array {exc}") from None
 
