@@ -199,6 +199,18 @@ def use_cpu_cores() -> int:
     return _use()
 
 
+def use_compile_cache() -> str | None:
+    """Keep compiled simulator programs on disk for later runs, as ``hdslc run``
+    does (``HDSL_COMPILE_CACHE``: a folder, or ``off``; default
+    ``~/.cache/hdsl/xla``); call it before the first simulation. Results are the
+    same with and without it. Returns the folder, or None where nothing was
+    turned on (off, or JAX's own cache already configured)."""
+    from hdsl.runtime.compile_cache import use_compile_cache as _use
+
+    folder = _use()
+    return None if folder is None else str(folder)
+
+
 def _sim(sim: SimConfig | None) -> SimConfig:
     from hdsl.runtime.config import SimConfig
 
@@ -439,7 +451,7 @@ def generate(base_url: str, model: str, out_dir: PathLike, *, api_key: str | Non
 # In the order of a study (docs/api.md follows it).
 __all__ = [
     "load", "check", "compile", "attacker", "source", "certify", "example_view", "reference_act",
-    "config", "use_cpu_cores", "launch", "leave", "team", "simulate", "render", "evolve", "allocate", "load_ptable", "run",
+    "config", "use_cpu_cores", "use_compile_cache", "launch", "leave", "team", "simulate", "render", "evolve", "allocate", "load_ptable", "run",
     "prompt", "ingest", "generate",
     "Library", "Simulation", "Rendering", "HdslError", "UserError", "InternalError",
 ]

@@ -6,11 +6,16 @@
 - ``--update-golden`` rewrites the golden files under tests/data/ instead of
   comparing against them (review the diff before committing it).
 - ``--runslow`` (or ``-m slow``) also runs the tests marked ``slow``.
+- The commands' persistent compilation cache (runtime/compile_cache.py) goes to
+  a fresh folder for each test session, unless ``HDSL_COMPILE_CACHE`` is set:
+  the tests never read or fill the user's ``~/.cache/hdsl``, and every session
+  starts cold.
 """
 
 from __future__ import annotations
 
 import os
+import tempfile
 
 import pytest
 from hypothesis import HealthCheck, settings
@@ -29,6 +34,8 @@ settings.register_profile(
 )
 settings.register_profile("dev", max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
+
+os.environ.setdefault("HDSL_COMPILE_CACHE", tempfile.mkdtemp(prefix="hdsl-test-xla-"))
 
 
 def pytest_addoption(parser):

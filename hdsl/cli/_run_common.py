@@ -40,10 +40,12 @@ def add_launch_flags(p) -> None:
 
 def load_config(args, ui=None):
     """The run's settings; also asks JAX for one CPU device per core (runtime/devices.py)
-    before anything has started JAX, so the evaluation uses every core, and joins a
+    before anything has started JAX, so the evaluation uses every core, turns on the
+    persistent compilation cache (runtime/compile_cache.py), and joins a
     multi-process launch when the flags or the launcher's environment ask for one
     (runtime/distributed.py). Every value is checked before any work starts."""
     from hdsl.runtime import distributed
+    from hdsl.runtime.compile_cache import use_compile_cache
     from hdsl.runtime.devices import use_cpu_cores
     from hdsl.runtime.runconfig import load_run_config
 
@@ -52,6 +54,7 @@ def load_config(args, ui=None):
     cfg = load_run_config(args.preset, args.config, args.overrides, args.seed)
     red_paths(cfg)  # an unknown attacker is a config error now, not after Stage 1 has started
     use_cpu_cores()  # DeviceConfigError, ConfigError: user errors, exit 2 (hdsl.cli.exit_status)
+    use_compile_cache()  # CompileCacheError (HDSL_COMPILE_CACHE not writable): exit 2
     if launch is not None:
         distributed.start(launch, on_lost=_on_lost(args, ui))
         if ui is not None and not distributed.is_writer():  # one process prints (and writes)

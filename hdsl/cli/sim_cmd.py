@@ -45,6 +45,9 @@ def run(args, ui) -> int:
 
     cfg = load_run_config(None, args.config, args.overrides)  # a ConfigError exits 2 (hdsl.cli.exit_status)
     blue, red = load_tables(cfg)
+    from hdsl.runtime.compile_cache import use_compile_cache
+
+    use_compile_cache()  # before the first compilation; CompileCacheError exits 2
     import jax
 
     from hdsl.runtime import render, teams
