@@ -19,8 +19,8 @@ chromosomes over the heuristic table, one sub-team). The simulators:
                heuristic run by the reference interpreter (the differential
                tests' oracle), timed the same way.
   numpy        bench/numpy_sim.py: vectorised NumPy over (episodes, agents), the
-               11 heuristics written by hand, agents grouped by heuristic, in
-               this process: one core.
+               11 heuristics written by hand, agents grouped by heuristic, in a
+               process pinned to one core (os.sched_setaffinity).
   numpy_all_cores  the same on every core: one process per core
                (multiprocessing, spawned and warmed up before the clock starts),
                the episodes split evenly between them; rate = all their
@@ -33,8 +33,12 @@ chromosomes over the heuristic table, one sub-team). The simulators:
                runs on every local device: one JAX CPU device per core
                (runtime/devices.py; --cpu-devices N to choose), the work list
                cut into one part per device, as the product runs it.
-  hdsl_1dev    the same on ONE device (one core), for comparison with numpy,
-               which runs on one core too (timed when there are several devices).
+  hdsl_1dev    the same on ONE core, for comparison with numpy: in the same kind
+               of pinned process, with one JAX CPU device. (Unpinned, a
+               one-device process is not one core: XLA's thunk executor runs
+               independent parts of the program on a second thread, and the
+               two contend; measured at 10x15, 8,192 episodes: 4.8-6.0 M
+               agent-steps/s using ~1.5 cores, against 7.5 M pinned.)
   hdsl_single  the same as hdsl with a table of ONE heuristic
                (predictive_interception): what the full table costs against a
                single-heuristic run.
@@ -233,6 +237,63 @@ class NumpyPool:
         self.pool.terminate()
 
 
+def _one_core_init(bench_dir, core):
+    """A process on ONE core: pinned to it before JAX starts, one JAX CPU device."""
+    os.sched_setaffinity(0, {core})
+    os.environ["HDSL_CPU_DEVICES"] = "1"
+    for var in ("JAX_NUM_CPU_DEVICES", "XLA_FLAGS"):
+        os.environ.pop(var, None)
+    sys.path.insert(0, bench_dir)
+    from hdsl.runtime.devices import use_cpu_cores
+
+    use_cpu_cores(1)
+
+
+_ONE_CORE_TABLES: dict = {}
+
+
+def _one_core_worker(job):
+    """One measurement of the one-core side: ("numpy", args) or ("hdsl", single, args)."""
+    import jax  # noqa: F401  (after _one_core_init)
+
+    kind, single, (config, n_reds, n_blues, pop, n_episodes, seed, chunk) = job
+    if kind == "numpy":
+        return time_numpy(config, n_reds, n_blues, pop, n_episodes, seed)
+    from hdsl.compiler.table import build_table
+    from hdsl.heuristics import library_paths
+    from hdsl.runtime import sim
+
+    if single not in _ONE_CORE_TABLES:
+        blue = build_table(paths=library_paths())
+        _ONE_CORE_TABLES[single] = sim.Tables(blue.subset([single]) if single else blue, sim.default_red_table())
+    return time_hdsl(_ONE_CORE_TABLES[single], config, n_reds, n_blues, pop, n_episodes, seed, chunk)
+
+
+class OneCore:
+    """numpy and hdsl_1dev each on one core: a spawned process pinned to one core
+    (os.sched_setaffinity) before JAX starts, with one JAX CPU device. Unpinned, a
+    one-device JAX process still runs independent parts of a program on a second
+    thread (XLA's thunk executor), so "one device" would not mean one core."""
+
+    def __init__(self):
+        import multiprocessing as mp
+
+        core = min(os.sched_getaffinity(0))
+        self.core = core
+        self.pool = mp.get_context("spawn").Pool(1, initializer=_one_core_init,
+                                                 initargs=(str(Path(__file__).resolve().parent), core))
+
+    def numpy(self, config, n_reds, n_blues, pop, n_episodes: int, seed: int) -> dict:
+        return self.pool.apply(_one_core_worker, (("numpy", None, (config, n_reds, n_blues, pop, n_episodes, seed, 0)),))
+
+    def hdsl(self, config, n_reds, n_blues, pop, n_episodes: int, seed: int, chunk: int) -> dict:
+        return self.pool.apply(_one_core_worker, (("hdsl", None, (config, n_reds, n_blues, pop, n_episodes, seed,
+                                                                  chunk)),))
+
+    def close(self):
+        self.pool.terminate()
+
+
 def time_oo(library, config, n_reds, n_blues, pop, seconds: float, seed: int) -> dict:
     import oo_sim
 
@@ -401,6 +462,7 @@ def main(argv=None) -> int:
     if args.sweep:
         return sweep(args, tables, blue, red, config, n_dev, load0, t_start)
     numpy_pool = NumpyPool(args.numpy_processes)
+    one_core = OneCore()
     numpy_pool.run(config, 2, 3, random_chromosomes(blue, 2, 3, 4, 0, config.n_warehouses), 8 * args.numpy_processes,
                    0)  # warm-up: imports and first calls in every worker
     rows = []
@@ -445,15 +507,13 @@ def main(argv=None) -> int:
             # numpy: the first measurement of a scenario on at most ~300k (episode, blue, red) cells
             first = max(64, 1 << int(math.log2(max(1, 300_000 // (n_reds * n_blues)))))
             nm = measure("numpy", episodes, np_budget, min(64, episodes),
-                         lambda e: time_numpy(config, n_reds, n_blues, pop, e, args.seed + 1), first_cap=first)
+                         lambda e: one_core.numpy(config, n_reds, n_blues, pop, e, args.seed + 1), first_cap=first)
             na = measure("numpy_all_cores", episodes, np_budget, min(64, episodes),
                          lambda e: numpy_pool.run(config, n_reds, n_blues, pop, e, args.seed + 1), first_cap=first)
             hd = measure("hdsl", episodes, hdsl_budget, min(1024, episodes),
                          lambda e: time_hdsl(tables, config, n_reds, n_blues, pop, e, args.seed + 2, args.chunk))
-            h1 = (measure("hdsl_1dev", episodes, hdsl_budget, min(1024, episodes),
-                          lambda e: time_hdsl(tables, config, n_reds, n_blues, pop, e, args.seed + 2, args.chunk,
-                                              devices=devices[:1]))
-                  if n_dev > 1 else hd)
+            h1 = measure("hdsl_1dev", episodes, hdsl_budget, min(1024, episodes),
+                         lambda e: one_core.hdsl(config, n_reds, n_blues, pop, e, args.seed + 2, args.chunk))
             hs = measure("hdsl_single", episodes, hdsl_budget, min(1024, episodes),
                          lambda e: time_hdsl(tables_single, config, n_reds, n_blues, pop_single, e, args.seed + 2,
                                              args.chunk))
@@ -492,8 +552,8 @@ def main(argv=None) -> int:
                 "definition": DEFINITION,
                 "notes": (f"oo timed on {oo['episodes']} episode(s) within {oo_seconds:g} s, the same measurement "
                           f"for every batch size (its rate does not depend on the batch); hdsl = full "
-                          f"{len(blue.names)}-heuristic table on {n_dev} device(s), hdsl_1dev = the same on one "
-                          f"device (one core, like numpy), hdsl_single = {SINGLE} alone on {n_dev} device(s), all via "
+                          f"{len(blue.names)}-heuristic table on {n_dev} device(s), hdsl_1dev = the same in a process "
+                          f"pinned to core {one_core.core} with one device, like numpy, hdsl_single = {SINGLE} alone on {n_dev} device(s), all via "
                           f"evaluate_population (pool of {args.chunk} slots in all), {args.chromosomes} random "
                           f"chromosomes x "
                           f"episodes / {args.chromosomes} shared episodes each (common random numbers: hdsl's win "
@@ -515,6 +575,7 @@ def main(argv=None) -> int:
                     f"{c['transcendentals_per_episode_step']:.0f} transcendentals per episode-step")
 
     numpy_pool.close()
+    one_core.close()
     total = time.perf_counter() - t_start
     log(f"done in {total:.0f} s; load average {load0} at the start, {os.getloadavg()} at the end "
         f"(the CPU is shared: rates are noisy)")
