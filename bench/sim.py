@@ -29,7 +29,8 @@ chromosomes over the heuristic table, one sub-team). The simulators:
                shipped heuristics, random chromosomes: the pool's batch-last step
                with the grouped dispatch (each program run only on the agents
                whose hid names it; prelude._dispatch_grouped); compiled ahead of
-               time (lower().compile(), reported as compile_s), then timed. It
+               time (lower().compile(), reported as compile_s), run once
+               untimed (the first run's allocations), then timed. It
                runs on every local device: one JAX CPU device per core
                (runtime/devices.py; --cpu-devices N to choose), the work list
                cut into one part per device, as the product runs it.
@@ -338,6 +339,7 @@ def time_hdsl(tables, config, n_reds, n_blues, pop, n_episodes: int, seed: int, 
     t0 = time.perf_counter()
     compiled = fn.lower(key, pop).compile()
     compile_s = time.perf_counter() - t0
+    jax.block_until_ready(compiled(key, pop))  # untimed: the first run's allocations and thread start-up
     t0 = time.perf_counter()
     ev = compiled(key, pop)
     steps = np.asarray(jax.block_until_ready(ev.outcomes.steps))
@@ -463,6 +465,7 @@ def main(argv=None) -> int:
         return sweep(args, tables, blue, red, config, n_dev, load0, t_start)
     numpy_pool = NumpyPool(args.numpy_processes)
     one_core = OneCore()
+    one_core.numpy(config, 2, 3, random_chromosomes(blue, 2, 3, 4, 0, config.n_warehouses), 8, 0)  # warm-up
     numpy_pool.run(config, 2, 3, random_chromosomes(blue, 2, 3, 4, 0, config.n_warehouses), 8 * args.numpy_processes,
                    0)  # warm-up: imports and first calls in every worker
     rows = []
