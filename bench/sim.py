@@ -617,6 +617,33 @@ def main(argv=None) -> int:
 SWEEP_R = (5, 10, 20, 30, 50, 100)
 
 
+def plot_sweep(rows, n_dev: int, path: Path) -> None:
+    """The PNG of ns per agent-step against team size, one tick per team (R x B)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.ticker import NullFormatter
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    agents = [row["agents"] for row in rows]
+    for k, label in (("hdsl", f"hdsl, full table ({n_dev} devices)"), ("hdsl_straight", "hdsl, `straight` only"),
+                     ("numpy", "NumPy, one core")):
+        ax.plot(agents, [row["ns_per_agent_step"][k] for row in rows], "o-", label=label)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xticks(agents, [f"{row['reds']}x{row['blues']}" for row in rows])
+    ax.xaxis.set_minor_formatter(NullFormatter())
+    ax.set_xlabel("team (R x B, B = 1.5 R; log scale of R + B)")
+    ax.set_ylabel("ns per agent-step")
+    ax.set_title("Cost per agent-step against team size")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=3, fontsize=8, frameon=False)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
 def sweep(args, tables, blue, red, config, n_dev, load0, t_start) -> int:
     """Agent-steps/s against team size (B = 1.5 R): hdsl with the full table and with
     `straight` alone, numpy on one core; JSON + PNG of the cost per agent-step."""
@@ -654,25 +681,7 @@ def sweep(args, tables, blue, red, config, n_dev, load0, t_start) -> int:
     stem = Path(args.out)
     stem.parent.mkdir(parents=True, exist_ok=True)
     stem.with_suffix(".json").write_text(json.dumps(out, indent=1))
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6, 4))
-    agents = [row["agents"] for row in rows]
-    for k, label in (("hdsl", f"hdsl, full table ({n_dev} devices)"), ("hdsl_straight", "hdsl, `straight` only"),
-                     ("numpy", "NumPy, one core")):
-        ax.plot(agents, [row["ns_per_agent_step"][k] for row in rows], "o-", label=label)
-    ax.set_xscale("log")
-    ax.set_yscale("log")
-    ax.set_xlabel("agents (R + B, B = 1.5 R)")
-    ax.set_ylabel("ns per agent-step")
-    ax.set_title("Cost per agent-step against team size")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(stem.with_suffix(".png"), dpi=120)
+    plot_sweep(rows, n_dev, stem.with_suffix(".png"))
     log(f"wrote {stem.with_suffix('.json')} and {stem.with_suffix('.png')} in {total:.0f} s")
     print(json.dumps(out, indent=1 if args.json else None))
     return 0
