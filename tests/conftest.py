@@ -14,7 +14,9 @@
 
 from __future__ import annotations
 
+import atexit
 import os
+import shutil
 import tempfile
 
 import pytest
@@ -35,7 +37,9 @@ settings.register_profile(
 settings.register_profile("dev", max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
-os.environ.setdefault("HDSL_COMPILE_CACHE", tempfile.mkdtemp(prefix="hdsl-test-xla-"))
+if "HDSL_COMPILE_CACHE" not in os.environ:
+    os.environ["HDSL_COMPILE_CACHE"] = _cache = tempfile.mkdtemp(prefix="hdsl-test-xla-")
+    atexit.register(shutil.rmtree, _cache, ignore_errors=True)
 
 
 def pytest_addoption(parser):
