@@ -14,9 +14,10 @@ Where: ``HDSL_COMPILE_CACHE`` names the folder; unset, it is
 ``$XDG_CACHE_HOME/hdsl/xla`` (``~/.cache/hdsl/xla``); ``off`` (or ``0``,
 ``none``, ``false``) turns it off. A user who configured JAX's own cache
 (``JAX_COMPILATION_CACHE_DIR`` or ``jax.config``) keeps it: nothing changes.
-Only programs that took at least ``MIN_COMPILE_S`` to compile are written (the
-simulator, not the many tiny eager programs), and the folder is kept under
-``MAX_BYTES`` (JAX evicts the least recently used entries).
+Every program is written (``MIN_COMPILE_S`` = 0: the simulator, and the
+twenty-odd small eager programs a run compiles, which together cost as much as
+reading them back), and the folder is kept under ``MAX_BYTES`` (JAX evicts the
+least recently used entries).
 
 JAX treats a cache folder as trusted code: share one only with people you
 trust (JAX's own warning). An unreadable or corrupt entry is a miss (JAX warns
@@ -32,7 +33,7 @@ from hdsl.dsl.errors import UserError
 
 ENV = "HDSL_COMPILE_CACHE"
 OFF = ("off", "0", "none", "false", "no")
-MIN_COMPILE_S = 0.05
+MIN_COMPILE_S = 0.0
 MAX_BYTES = 2 * 1024**3
 
 
