@@ -9,7 +9,8 @@
 - The commands' persistent compilation cache (runtime/compile_cache.py) goes to
   a fresh folder for each test session, unless ``HDSL_COMPILE_CACHE`` is set:
   the tests never read or fill the user's ``~/.cache/hdsl``, and every session
-  starts cold.
+  starts cold. In the test process itself only programs of 0.5 s or more
+  are written (it compiles thousands of small ones once each).
 """
 
 from __future__ import annotations
@@ -40,6 +41,13 @@ settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 if "HDSL_COMPILE_CACHE" not in os.environ:
     os.environ["HDSL_COMPILE_CACHE"] = _cache = tempfile.mkdtemp(prefix="hdsl-test-xla-")
     atexit.register(shutil.rmtree, _cache, ignore_errors=True)
+
+# This process compiles thousands of small programs once each: writing them all to
+# the cache would cost more than it saves. The commands the tests start as
+# subprocesses keep the product's default (every program).
+from hdsl.runtime import compile_cache  # noqa: E402  (imports no jax)
+
+compile_cache.MIN_COMPILE_S = 0.5
 
 
 def pytest_addoption(parser):
