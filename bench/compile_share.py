@@ -49,8 +49,6 @@ def main(argv=None) -> int:
         prep = ["--out", tempfile.mkdtemp(prefix="hdsl-prep-")] if "--out" in cmd else []
         prep_cmd = [a for i, a in enumerate(cmd) if a != "--out" and (i == 0 or cmd[i - 1] != "--out")] + prep
         subprocess.run([sys.executable, "-m", "hdsl", *prep_cmd, "-q"], check=True)
-        if args.fresh and "--out" in cmd:
-            shutil.rmtree(cmd[cmd.index("--out") + 1], ignore_errors=True)
 
     from hdsl.runtime.devices import use_cpu_cores  # before jax starts, as the CLI does
 

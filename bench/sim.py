@@ -241,8 +241,7 @@ class NumpyPool:
 def _one_core_init(bench_dir, core):
     """A process on ONE core: pinned to it before JAX starts, one JAX CPU device."""
     os.sched_setaffinity(0, {core})
-    os.environ["HDSL_CPU_DEVICES"] = "1"
-    for var in ("JAX_NUM_CPU_DEVICES", "XLA_FLAGS"):
+    for var in ("JAX_NUM_CPU_DEVICES", "XLA_FLAGS"):  # either would keep use_cpu_cores from choosing
         os.environ.pop(var, None)
     sys.path.insert(0, bench_dir)
     from hdsl.runtime.devices import use_cpu_cores
@@ -250,24 +249,21 @@ def _one_core_init(bench_dir, core):
     use_cpu_cores(1)
 
 
-_ONE_CORE_TABLES: dict = {}
+_ONE_CORE_TABLES: list = []  # the full table and the default attacker, built on first use
 
 
 def _one_core_worker(job):
-    """One measurement of the one-core side: ("numpy", args) or ("hdsl", single, args)."""
-    import jax  # noqa: F401  (after _one_core_init)
-
-    kind, single, (config, n_reds, n_blues, pop, n_episodes, seed, chunk) = job
+    """One measurement of the one-core side: ("numpy", args) or ("hdsl", args)."""
+    kind, (config, n_reds, n_blues, pop, n_episodes, seed, chunk) = job
     if kind == "numpy":
         return time_numpy(config, n_reds, n_blues, pop, n_episodes, seed)
     from hdsl.compiler.table import build_table
     from hdsl.heuristics import library_paths
     from hdsl.runtime import sim
 
-    if single not in _ONE_CORE_TABLES:
-        blue = build_table(paths=library_paths())
-        _ONE_CORE_TABLES[single] = sim.Tables(blue.subset([single]) if single else blue, sim.default_red_table())
-    return time_hdsl(_ONE_CORE_TABLES[single], config, n_reds, n_blues, pop, n_episodes, seed, chunk)
+    if not _ONE_CORE_TABLES:
+        _ONE_CORE_TABLES.append(sim.Tables(build_table(paths=library_paths()), sim.default_red_table()))
+    return time_hdsl(_ONE_CORE_TABLES[0], config, n_reds, n_blues, pop, n_episodes, seed, chunk)
 
 
 class OneCore:
@@ -279,17 +275,15 @@ class OneCore:
     def __init__(self):
         import multiprocessing as mp
 
-        core = min(os.sched_getaffinity(0))
-        self.core = core
+        self.core = min(os.sched_getaffinity(0))
         self.pool = mp.get_context("spawn").Pool(1, initializer=_one_core_init,
-                                                 initargs=(str(Path(__file__).resolve().parent), core))
+                                                 initargs=(str(Path(__file__).resolve().parent), self.core))
 
     def numpy(self, config, n_reds, n_blues, pop, n_episodes: int, seed: int) -> dict:
-        return self.pool.apply(_one_core_worker, (("numpy", None, (config, n_reds, n_blues, pop, n_episodes, seed, 0)),))
+        return self.pool.apply(_one_core_worker, (("numpy", (config, n_reds, n_blues, pop, n_episodes, seed, 0)),))
 
     def hdsl(self, config, n_reds, n_blues, pop, n_episodes: int, seed: int, chunk: int) -> dict:
-        return self.pool.apply(_one_core_worker, (("hdsl", None, (config, n_reds, n_blues, pop, n_episodes, seed,
-                                                                  chunk)),))
+        return self.pool.apply(_one_core_worker, (("hdsl", (config, n_reds, n_blues, pop, n_episodes, seed, chunk)),))
 
     def close(self):
         self.pool.terminate()

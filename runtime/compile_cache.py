@@ -14,9 +14,9 @@ Where: ``HDSL_COMPILE_CACHE`` names the folder; unset, it is
 ``$XDG_CACHE_HOME/hdsl/xla`` (``~/.cache/hdsl/xla``); ``off`` (or ``0``,
 ``none``, ``false``) turns it off. A user who configured JAX's own cache
 (``JAX_COMPILATION_CACHE_DIR`` or ``jax.config``) keeps it: nothing changes.
-Every program is written (``MIN_COMPILE_S`` = 0: the simulator, and the
-twenty-odd small eager programs a run compiles, which together cost as much as
-reading them back), and the folder is kept under ``MAX_BYTES`` (JAX evicts the
+Every program is written (``MIN_COMPILE_S`` = 0): the simulator, and the
+twenty-odd small eager programs a run compiles, which are quicker to read back
+than to compile again. The folder is kept under ``MAX_BYTES`` (JAX evicts the
 least recently used entries).
 
 JAX treats a cache folder as trusted code: share one only with people you
