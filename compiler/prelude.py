@@ -644,10 +644,29 @@ def _unpack_foes(rows, layout) -> dict:
     return out
 
 
+def _program_order(h, p):
+    """The rows (R,) ordered by program, stably, and each program's run of that
+    order: (order (R,), starts (p,), counts (p,)) int32. Rows whose hid names no
+    program (below 0 or p and above) come first and belong to no run.
+
+    A counting sort (one-hot, prefix sums, one scatter): the same order as a
+    stable argsort, which on a CPU costs several times more for a few thousand
+    rows."""
+    rows = h.shape[0]
+    h = jnp.where((h >= 0) & (h < p), h, -1).astype(jnp.int32) + 1  # 0: no program
+    hot = h[None, :] == jnp.arange(p + 1, dtype=jnp.int32)[:, None]  # (p + 1, R)
+    seen = jnp.cumsum(hot.astype(jnp.int32), axis=1)  # rows of each program up to and including each row
+    sizes = seen[:, -1]
+    first = jnp.cumsum(sizes) - sizes
+    dest = first[h] + jnp.sum(jnp.where(hot, seen, 0), axis=0) - 1
+    order = jnp.zeros((rows,), jnp.int32).at[dest].set(jnp.arange(rows, dtype=jnp.int32), unique_indices=True)
+    return order, first[1:], sizes[1:]
+
+
 def _dispatch_grouped(programs, key, ekey, view, hid, ig, fg, uses_key, uses_ekey) -> Intent:
     """Each program run only on the agents whose hid names it.
 
-    The N x S agents of the batch are ordered by hid (a stable sort); program k
+    The N x S agents of the batch are ordered by hid (`_program_order`); program k
     takes its run of that order in calls of `chunk` agents (a while loop: as
     many calls as its agents need, none if it has none). A call gathers its
     agents' own rows and their episodes' columns of the view, so inside it the
@@ -663,11 +682,7 @@ def _dispatch_grouped(programs, key, ekey, view, hid, ig, fg, uses_key, uses_eke
     rows = n * n_slots
     p = len(programs)
     chunk = _chunk_size(rows, p)
-    h = hid.reshape(rows)
-    order = jnp.argsort(h, stable=True)
-    ks = jnp.arange(p, dtype=h.dtype)
-    starts = jnp.sum(h[None, :] < ks[:, None], axis=1, dtype=jnp.int32)
-    counts = jnp.sum(h[None, :] == ks[:, None], axis=1, dtype=jnp.int32)
+    order, starts, counts = _program_order(hid.reshape(rows), p)
     lane = jnp.arange(chunk, dtype=jnp.int32)
     drawn = not _is_key(ekey)  # the episode's uniforms, (N, sites, S)
     foes, layout = _pack_foes(view)

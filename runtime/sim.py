@@ -84,7 +84,10 @@ class HeuristicTableLike(Protocol):
     n_float: int
     hash: str
 
-    def act(self, key, ekey, view: TeamView, hid, igenes, fgenes) -> Intent: ...
+    def act(self, key, ekey, view: TeamView, hid, igenes, fgenes) -> Intent:
+        """Each agent's intent. hid -1 marks an agent whose intent will not be
+        used (dead, or in a finished episode): any intent may be returned for it,
+        and a table does well to skip it."""
 
 
 def _act(table: HeuristicTableLike, key, ekey, view: TeamView, hid, igenes, fgenes) -> Intent:
@@ -571,7 +574,8 @@ def _pool(item_keys, item_pop, population, attackers, *, tables, config, slots, 
     Outcome of every item, leaves (W,); a padding item's outcome is meaningless.
 
     Slots step in lockstep, `block` steps at a time (a lax.scan; a done slot is
-    frozen). After each block, each slot whose episode ended writes its outcome
+    frozen; blues dead or done when a block starts run no program in it,
+    `_acting`). After each block, each slot whose episode ended writes its outcome
     and takes the next item. The loop ends when every slot is idle, that is,
     when the real items are done: padding costs nothing.
 
@@ -599,9 +603,10 @@ def _pool(item_keys, item_pop, population, attackers, *, tables, config, slots, 
 
     def run_block(carry):
         position, next_position, key, chrom, state, results = carry
+        acting = _acting(chrom, state)
 
         def one(s, _):
-            return _step(key, s, chrom, tables, config), None
+            return _step(key, s, acting, tables, config), None
 
         state, _ = lax.scan(one, state, None, length=block)
         finished = state.done & (position < idle)
@@ -624,6 +629,17 @@ def _pool(item_keys, item_pop, population, attackers, *, tables, config, slots, 
     carry = (position, jnp.minimum(jnp.int32(slots), idle), key, chrom, state, results)
     carry = lax.while_loop(lambda c: jnp.any(c[0] < idle), run_block, carry)
     return carry[-1]
+
+
+def _acting(chrom: Chromosome, state: State) -> Chromosome:
+    """The chromosomes as a block of steps runs them: a blue that is dead, or in a
+    slot whose episode has ended, when the block starts gets hid -1, no program.
+
+    Its intent would be unused (the dead stay put, a done slot is frozen), so
+    outcomes are unchanged; a compiled table's grouped dispatch then skips it.
+    hid stays constant through the block, so the dispatch's ordering by program
+    is computed once a block, not once a step."""
+    return replace(chrom, hid=jnp.where(state.blue.alive & ~state.done, chrom.hid, -1))
 
 
 def _slots_last(tree):

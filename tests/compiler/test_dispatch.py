@@ -8,6 +8,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from hdsl.compiler.certify import example_view
 from hdsl.compiler.table import build_table
@@ -84,3 +86,18 @@ def test_chunk_size_is_a_bounded_power_of_two():
             c = prelude._chunk_size(rows, programs)
             assert 32 <= c <= 1024 and c & (c - 1) == 0
     assert prelude._chunk_size(15 * 1024, 11) == 512
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, 12).flatmap(lambda p: st.tuples(st.just(p), st.lists(st.integers(-3, p + 2), min_size=1,
+                                                                             max_size=300))))
+def test_program_order_is_a_stable_sort_by_program(case):
+    from hdsl.compiler import prelude
+
+    p, h = case
+    h = np.asarray(h, np.int32)
+    order, starts, counts = (np.asarray(x) for x in prelude._program_order(jnp.asarray(h), p))
+    named = np.where((h >= 0) & (h < p), h, -1)
+    np.testing.assert_array_equal(order, np.argsort(named, kind="stable"))
+    for k in range(p):
+        np.testing.assert_array_equal(order[starts[k]:starts[k] + counts[k]], np.nonzero(h == k)[0])

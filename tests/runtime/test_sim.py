@@ -447,6 +447,27 @@ def test_results_do_not_depend_on_the_schedule(evaluation, batch_2v3):
                               np.asarray(getattr(batch_2v3, field))[:16]), field
 
 
+
+def test_a_block_runs_no_program_for_blues_that_cannot_act(population, tables, config):
+    # sim._acting: at a block's start, a dead blue, or every blue of a finished slot, gets hid -1
+    c = chrom.take(population, 0)
+    state = sim.reset(KEY, c, tables, config)
+    state = dataclasses.replace(state, blue=dataclasses.replace(state.blue, alive=state.blue.alive.at[1].set(False)))
+    hid, want = np.asarray(sim._acting(c, state).hid), np.asarray(c.hid)
+    assert hid[1] == -1 and np.array_equal(np.delete(hid, 1), np.delete(want, 1)) and np.all(want >= 0)
+    assert np.all(np.asarray(sim._acting(c, dataclasses.replace(state, done=jnp.bool_(True))).hid) == -1)
+
+
+def test_what_a_blue_that_cannot_act_would_do_changes_nothing(evaluation, population, tables, config, monkeypatch):
+    # Every blue acting every step (the fake table clips hid -1 to program 0, so those intents differ)
+    # gives the same outcomes as the pool's blocks, which run no program for the dead and the done.
+    monkeypatch.setattr(sim, "_acting", lambda chromosome, state: chromosome)
+    every = sim.evaluate_population(KEY, population, 16, tables, config, chunk=5, block=4)  # block 4: traced anew
+    for field in ("win", "steps", "cause", "reds_destroyed", "blues_lost"):
+        assert np.array_equal(np.asarray(getattr(every.outcomes, field)),
+                              np.asarray(getattr(evaluation.outcomes, field))), field
+
+
 _SHARDED = """
 import importlib.util, json, sys
 import jax, numpy as np
