@@ -43,6 +43,12 @@ chromosomes over the heuristic table, one sub-team). The simulators:
   hdsl_single  the same as hdsl with a table of ONE heuristic
                (predictive_interception): what the full table costs against a
                single-heuristic run.
+  hdsl_floor   the same with a table of the cheapest heuristic alone (straight:
+               one move along the launch heading, no set, no reduction): what
+               a step costs apart from the blue heuristics (the reds' program,
+               controller, dynamics, collisions, the pool). No table runs
+               faster than this, so floor_vs_oo = hdsl_floor / oo bounds what
+               ratio_vs_oo could reach by making the heuristics cheaper.
 
 Definition (printed with the results): agent_steps = (reds + blues) x steps of
 each episode until it ends, summed over the episodes timed (finished episodes
@@ -106,6 +112,7 @@ DEFINITION = ("agent_steps = (reds + blues) x steps of each episode until it end
               "timed (finished episodes no longer count; agents that died in a running episode still do); "
               "rate = agent_steps / wall-clock seconds")
 SINGLE = "predictive_interception"
+FLOOR = "straight"  # the cheapest shipped heuristic: hdsl_floor
 
 
 def log(*a):
@@ -449,8 +456,9 @@ def main(argv=None) -> int:
         f"{DEFINITION}")
     blue = build_table(paths=library_paths())
     red = sim.default_red_table()
-    single = blue.subset([SINGLE])
+    single, floor_table = blue.subset([SINGLE]), blue.subset([FLOOR])
     tables, tables_single = sim.Tables(blue, red), sim.Tables(single, red)
+    tables_floor = sim.Tables(floor_table, red)
     log("measuring this machine's peak ...")
     peak = measure_peak()
     log(f"  peak: {peak}")
@@ -469,6 +477,8 @@ def main(argv=None) -> int:
         pop = random_chromosomes(blue, n_reds, n_blues, args.chromosomes, args.seed + n_reds * 1000 + n_blues,
                                  config.n_warehouses)
         pop_single = random_chromosomes(single, n_reds, n_blues, args.chromosomes, args.seed + 7, config.n_warehouses)
+        pop_floor = random_chromosomes(floor_table, n_reds, n_blues, args.chromosomes, args.seed + 8,
+                                       config.n_warehouses)
         log(f"[{scen}] oo (paper-style, hand-written): {oo_seconds:g} s budget ...")
         oo = time_paper_oo(blue.names, config, n_reds, n_blues, pop, oo_seconds, args.seed)
         log(f"  oo: {oo['rate']:.0f} agent-steps/s ({oo['episodes']} episodes"
@@ -481,7 +491,7 @@ def main(argv=None) -> int:
         cost = step_cost(tables, config, n_reds, n_blues, pop)
         cost_single = step_cost(tables_single, config, n_reds, n_blues, pop_single) if args.breakdown else None
         done: dict[str, dict[int, dict]] = {"numpy": {}, "numpy_all_cores": {}, "hdsl": {}, "hdsl_1dev": {},
-                                            "hdsl_single": {}}
+                                            "hdsl_single": {}, "hdsl_floor": {}}
 
         def measure(name, episodes, budget, floor, run, first_cap=None):
             prev = max(done[name].values(), key=lambda r: r["episodes"], default=None)
@@ -514,14 +524,18 @@ def main(argv=None) -> int:
             hs = measure("hdsl_single", episodes, hdsl_budget, min(1024, episodes),
                          lambda e: time_hdsl(tables_single, config, n_reds, n_blues, pop_single, e, args.seed + 2,
                                              args.chunk))
+            hf = measure("hdsl_floor", episodes, hdsl_budget, min(1024, episodes),
+                         lambda e: time_hdsl(tables_floor, config, n_reds, n_blues, pop_floor, e, args.seed + 2,
+                                             args.chunk))
             row = {
                 "scenario": scen, "reds": n_reds, "blues": n_blues, "episodes": episodes,
                 "devices": n_dev,
                 "agent_steps_per_s": {"oo": round(oo["rate"], 1), "oo_interpreted": round(ooi["rate"], 1),
                                       "numpy": round(nm["rate"], 1), "numpy_all_cores": round(na["rate"], 1),
                                       "hdsl": round(hd["rate"], 1), "hdsl_1dev": round(h1["rate"], 1),
-                                      "hdsl_single": round(hs["rate"], 1)},
+                                      "hdsl_single": round(hs["rate"], 1), "hdsl_floor": round(hf["rate"], 1)},
                 "ratio_vs_oo": round(hd["rate"] / oo["rate"], 2),
+                "floor_vs_oo": round(hf["rate"] / oo["rate"], 2),
                 "ratio_vs_oo_interpreted": round(hd["rate"] / ooi["rate"], 2),
                 "ratio_vs_numpy": round(hd["rate"] / na["rate"], 3),
                 "ratio_vs_numpy_per_core": round(h1["rate"] / nm["rate"], 3),
@@ -531,17 +545,19 @@ def main(argv=None) -> int:
                 "compile_s": round(hd["compile_s"], 2), "compile_s_single": round(hs["compile_s"], 2),
                 "timed_episodes": {"oo": oo["episodes"], "oo_interpreted": ooi["episodes"], "numpy": nm["episodes"],
                                    "numpy_all_cores": na["episodes"], "hdsl": hd["episodes"],
-                                   "hdsl_1dev": h1["episodes"], "hdsl_single": hs["episodes"]},
+                                   "hdsl_1dev": h1["episodes"], "hdsl_single": hs["episodes"],
+                                   "hdsl_floor": hf["episodes"]},
                 "seconds": {"oo": round(oo["seconds"], 2), "oo_interpreted": round(ooi["seconds"], 2),
                             "numpy": round(nm["seconds"], 2), "numpy_all_cores": round(na["seconds"], 2),
                             "hdsl": round(hd["seconds"], 2), "hdsl_1dev": round(h1["seconds"], 2),
-                            "hdsl_single": round(hs["seconds"], 2)},
+                            "hdsl_single": round(hs["seconds"], 2), "hdsl_floor": round(hf["seconds"], 2)},
                 "mean_steps": {"oo": oo["mean_steps"], "oo_interpreted": ooi["mean_steps"],
                                "numpy": round(nm["mean_steps"], 2), "numpy_all_cores": round(na["mean_steps"], 2),
-                               "hdsl": round(hd["mean_steps"], 2), "hdsl_single": round(hs["mean_steps"], 2)},
+                               "hdsl": round(hd["mean_steps"], 2), "hdsl_single": round(hs["mean_steps"], 2),
+                               "hdsl_floor": round(hf["mean_steps"], 2)},
                 "win_rate": {"numpy": round(nm["win_rate"], 4), "numpy_all_cores": round(na["win_rate"], 4),
                              "hdsl": round(hd["win_rate"], 4),
-                             "hdsl_single": round(hs["win_rate"], 4)},
+                             "hdsl_single": round(hs["win_rate"], 4), "hdsl_floor": round(hf["win_rate"], 4)},
                 "xla": xla_fraction(cost, hd["rate"], n_agents, peak, n_dev),
                 "xla_single": xla_fraction(cost_single, hs["rate"], n_agents, peak, n_dev) if cost_single else None,
                 "peak": peak,
@@ -550,14 +566,14 @@ def main(argv=None) -> int:
                 "notes": (f"oo timed on {oo['episodes']} episode(s) within {oo_seconds:g} s, the same measurement "
                           f"for every batch size (its rate does not depend on the batch); hdsl = full "
                           f"{len(blue.names)}-heuristic table on {n_dev} device(s), hdsl_1dev = the same in a process "
-                          f"pinned to core {one_core.core} with one device, like numpy, hdsl_single = {SINGLE} alone on {n_dev} device(s), all via "
+                          f"pinned to core {one_core.core} with one device, like numpy, hdsl_single = {SINGLE} alone on {n_dev} device(s), hdsl_floor = {FLOOR} alone, all via "
                           f"evaluate_population (pool of {args.chunk} slots in all), {args.chromosomes} random "
                           f"chromosomes x "
                           f"episodes / {args.chromosomes} shared episodes each (common random numbers: hdsl's win "
                           f"rate and mean steps come from fewer distinct launches than numpy's independent episodes)"),
             }
             for k, want in (("numpy", nm), ("numpy_all_cores", na), ("hdsl", hd), ("hdsl_1dev", h1),
-                            ("hdsl_single", hs)):
+                            ("hdsl_single", hs), ("hdsl_floor", hf)):
                 if want["episodes"] != episodes:
                     row["notes"] += f"; {k} timed on {want['episodes']} episodes (budget)"
             rows.append(row)
@@ -588,7 +604,7 @@ def main(argv=None) -> int:
         print(f"hdsl and single on {n_dev} device(s); 1dev: hdsl on one device (one core, as numpy); np_all: numpy "
               f"on {args.numpy_processes} processes; hdsl/np = hdsl / np_all, 1dev/np = 1dev / numpy")
         hdr = (f"{'scenario':>8} {'episodes':>8} | {'oo':>8} {'oo_int':>7} {'numpy':>9} {'np_all':>9} {'hdsl':>9} "
-               f"{'1dev':>9} {'single':>9} | "
+               f"{'1dev':>9} {'single':>9} {'floor':>9} | "
                f"{'hdsl/oo':>7} {'hdsl/np':>7} {'1dev/np':>7} {'sgl/full':>8} | {'compile':>7} | {'flop/es':>8} "
                f"{'trans/es':>8} {'%matmul':>7} {'%fma':>6} | {'rss MB':>7}")
         print(hdr)
@@ -596,7 +612,7 @@ def main(argv=None) -> int:
             a, x = r["agent_steps_per_s"], r["xla"]
             print(f"{r['scenario']:>8} {r['episodes']:>8} | {a['oo']:>8.0f} {a['oo_interpreted']:>7.0f} "
                   f"{a['numpy']:>9.0f} {a['numpy_all_cores']:>9.0f} {a['hdsl']:>9.0f} "
-                  f"{a['hdsl_1dev']:>9.0f} {a['hdsl_single']:>9.0f} | {r['ratio_vs_oo']:>7.1f} "
+                  f"{a['hdsl_1dev']:>9.0f} {a['hdsl_single']:>9.0f} {a['hdsl_floor']:>9.0f} | {r['ratio_vs_oo']:>7.1f} "
                   f"{r['ratio_vs_numpy']:>7.2f} {r['ratio_vs_numpy_per_core']:>7.2f} "
                   f"{r['single_over_full']:>8.2f} | {r['compile_s']:>7.1f} | {x['flops_per_episode_step']:>8.0f} "
                   f"{x['transcendentals_per_episode_step']:>8.0f} {100 * x['fraction_of_matmul_peak']:>6.2f}% "
