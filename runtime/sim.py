@@ -602,7 +602,11 @@ def _pool(item_keys, item_pop, population, attackers, *, tables, config, slots, 
         return _slots_last(jax.vmap(load)(positions))
 
     def run_block(carry):
-        position, next_position, key, chrom, state, results = carry
+        position, next_position, fresh, key, chrom, state, results = carry
+        new_key, new_chrom, new_state = load_all(position)  # the one launch in the program (see below)
+        key = _select_rows(fresh, new_key, key)
+        chrom = _select_rows(fresh, new_chrom, chrom)
+        state = _select_rows(fresh, new_state, state)
         acting = _acting(chrom, state)
 
         def one(s, _):
@@ -614,21 +618,29 @@ def _pool(item_keys, item_pop, population, attackers, *, tables, config, slots, 
         where = jnp.where(finished, position, n_items)  # out of range: dropped
         results = jax.tree_util.tree_map(lambda r, o: r.at[where].set(o, mode="drop"), results, out)
         order = jnp.cumsum(finished.astype(jnp.int32)) - 1
-        fresh = jnp.minimum(next_position + order, idle)
-        position = jnp.where(finished, fresh, position)
+        position = jnp.where(finished, jnp.minimum(next_position + order, idle), position)
         next_position = jnp.minimum(next_position + jnp.sum(finished, dtype=jnp.int32), idle)
-        new_key, new_chrom, new_state = load_all(position)
-        key = _select_rows(finished, new_key, key)
-        chrom = _select_rows(finished, new_chrom, chrom)
-        state = _select_rows(finished, new_state, state)
-        return position, next_position, key, chrom, state, results
+        return position, next_position, finished, key, chrom, state, results
 
+    # Every slot is loaded by the first block's refill, so the launch (`reset`, a
+    # large part of the program) is traced and compiled once, not twice; the
+    # loop starts from placeholders of the right shapes, all replaced then.
     position = jnp.minimum(jnp.arange(slots, dtype=jnp.int32), idle)
-    key, chrom, state = load_all(position)
-    results = jax.tree_util.tree_map(lambda x: jnp.zeros((n_items,) + x.shape[:-1], x.dtype), outcome(state))
-    carry = (position, jnp.minimum(jnp.int32(slots), idle), key, chrom, state, results)
+    shapes = jax.eval_shape(load_all, position)
+    key, chrom, state = jax.tree_util.tree_map(partial(_placeholder, item_keys[0]), shapes)
+    results = jax.tree_util.tree_map(lambda x: jnp.zeros((n_items,) + x.shape[:-1], x.dtype),
+                                     jax.eval_shape(outcome, state))
+    carry = (position, jnp.minimum(jnp.int32(slots), idle), jnp.ones((slots,), bool), key, chrom, state, results)
     carry = lax.while_loop(lambda c: jnp.any(c[0] < idle), run_block, carry)
     return carry[-1]
+
+
+def _placeholder(key_like, shape):
+    """An array of `shape` (a jax.ShapeDtypeStruct) whose values are never used:
+    zeros, or `key_like` (a key) broadcast where the dtype is a key."""
+    if jax.dtypes.issubdtype(shape.dtype, jax.dtypes.prng_key):
+        return jnp.broadcast_to(key_like, shape.shape)
+    return jnp.zeros(shape.shape, shape.dtype)
 
 
 def _acting(chrom: Chromosome, state: State) -> Chromosome:
