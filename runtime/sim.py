@@ -576,8 +576,9 @@ def _pool(item_keys, item_pop, population, attackers, *, tables, config, slots, 
     Slots step in lockstep, `block` steps at a time (a lax.scan; a done slot is
     frozen; blues dead or done when a block starts run no program in it,
     `_acting`). After each block, each slot whose episode ended writes its outcome
-    and takes the next item. The loop ends when every slot is idle, that is,
-    when the real items are done: padding costs nothing.
+    and is given the next item, which the next block launches before it steps
+    (the first block launches every slot). The loop ends when every slot is
+    idle, that is, when the real items are done: padding costs nothing.
 
     The pool is batch-last: every leaf of the slots' states, chromosomes and
     keys has the slot axis LAST (pos (K, 2, S), alive (K, S), t (S,)), and `_step`
