@@ -527,13 +527,14 @@ def main(argv=None) -> int:
             hf = measure("hdsl_floor", episodes, hdsl_budget, min(1024, episodes),
                          lambda e: time_hdsl(tables_floor, config, n_reds, n_blues, pop_floor, e, args.seed + 2,
                                              args.chunk))
+            runs = {"oo": oo, "oo_interpreted": ooi, "numpy": nm, "numpy_all_cores": na, "hdsl": hd,
+                    "hdsl_1dev": h1, "hdsl_single": hs, "hdsl_floor": hf}
+            batched = [k for k in runs if not k.startswith("oo")]  # timed on a batch of `episodes`
+            sampled = [k for k in batched if k != "hdsl_1dev"]  # whose win rate and mean steps are reported
             row = {
                 "scenario": scen, "reds": n_reds, "blues": n_blues, "episodes": episodes,
                 "devices": n_dev,
-                "agent_steps_per_s": {"oo": round(oo["rate"], 1), "oo_interpreted": round(ooi["rate"], 1),
-                                      "numpy": round(nm["rate"], 1), "numpy_all_cores": round(na["rate"], 1),
-                                      "hdsl": round(hd["rate"], 1), "hdsl_1dev": round(h1["rate"], 1),
-                                      "hdsl_single": round(hs["rate"], 1), "hdsl_floor": round(hf["rate"], 1)},
+                "agent_steps_per_s": {k: round(r["rate"], 1) for k, r in runs.items()},
                 "ratio_vs_oo": round(hd["rate"] / oo["rate"], 2),
                 "floor_vs_oo": round(hf["rate"] / oo["rate"], 2),
                 "ratio_vs_oo_interpreted": round(hd["rate"] / ooi["rate"], 2),
@@ -543,21 +544,11 @@ def main(argv=None) -> int:
                 "openblas_env": {k: os.environ.get(k) for k in ("OPENBLAS_CORETYPE", "OPENBLAS_L2_SIZE")},
                 "single_over_full": round(hs["rate"] / hd["rate"], 3),
                 "compile_s": round(hd["compile_s"], 2), "compile_s_single": round(hs["compile_s"], 2),
-                "timed_episodes": {"oo": oo["episodes"], "oo_interpreted": ooi["episodes"], "numpy": nm["episodes"],
-                                   "numpy_all_cores": na["episodes"], "hdsl": hd["episodes"],
-                                   "hdsl_1dev": h1["episodes"], "hdsl_single": hs["episodes"],
-                                   "hdsl_floor": hf["episodes"]},
-                "seconds": {"oo": round(oo["seconds"], 2), "oo_interpreted": round(ooi["seconds"], 2),
-                            "numpy": round(nm["seconds"], 2), "numpy_all_cores": round(na["seconds"], 2),
-                            "hdsl": round(hd["seconds"], 2), "hdsl_1dev": round(h1["seconds"], 2),
-                            "hdsl_single": round(hs["seconds"], 2), "hdsl_floor": round(hf["seconds"], 2)},
+                "timed_episodes": {k: r["episodes"] for k, r in runs.items()},
+                "seconds": {k: round(r["seconds"], 2) for k, r in runs.items()},
                 "mean_steps": {"oo": oo["mean_steps"], "oo_interpreted": ooi["mean_steps"],
-                               "numpy": round(nm["mean_steps"], 2), "numpy_all_cores": round(na["mean_steps"], 2),
-                               "hdsl": round(hd["mean_steps"], 2), "hdsl_single": round(hs["mean_steps"], 2),
-                               "hdsl_floor": round(hf["mean_steps"], 2)},
-                "win_rate": {"numpy": round(nm["win_rate"], 4), "numpy_all_cores": round(na["win_rate"], 4),
-                             "hdsl": round(hd["win_rate"], 4),
-                             "hdsl_single": round(hs["win_rate"], 4), "hdsl_floor": round(hf["win_rate"], 4)},
+                               **{k: round(runs[k]["mean_steps"], 2) for k in sampled}},
+                "win_rate": {k: round(runs[k]["win_rate"], 4) for k in sampled},
                 "xla": xla_fraction(cost, hd["rate"], n_agents, peak, n_dev),
                 "xla_single": xla_fraction(cost_single, hs["rate"], n_agents, peak, n_dev) if cost_single else None,
                 "peak": peak,
@@ -566,16 +557,16 @@ def main(argv=None) -> int:
                 "notes": (f"oo timed on {oo['episodes']} episode(s) within {oo_seconds:g} s, the same measurement "
                           f"for every batch size (its rate does not depend on the batch); hdsl = full "
                           f"{len(blue.names)}-heuristic table on {n_dev} device(s), hdsl_1dev = the same in a process "
-                          f"pinned to core {one_core.core} with one device, like numpy, hdsl_single = {SINGLE} alone on {n_dev} device(s), hdsl_floor = {FLOOR} alone, all via "
+                          f"pinned to core {one_core.core} with one device, like numpy, hdsl_single = {SINGLE} alone "
+                          f"on {n_dev} device(s), hdsl_floor = {FLOOR} alone, all via "
                           f"evaluate_population (pool of {args.chunk} slots in all), {args.chromosomes} random "
                           f"chromosomes x "
                           f"episodes / {args.chromosomes} shared episodes each (common random numbers: hdsl's win "
                           f"rate and mean steps come from fewer distinct launches than numpy's independent episodes)"),
             }
-            for k, want in (("numpy", nm), ("numpy_all_cores", na), ("hdsl", hd), ("hdsl_1dev", h1),
-                            ("hdsl_single", hs), ("hdsl_floor", hf)):
-                if want["episodes"] != episodes:
-                    row["notes"] += f"; {k} timed on {want['episodes']} episodes (budget)"
+            for k in batched:
+                if runs[k]["episodes"] != episodes:
+                    row["notes"] += f"; {k} timed on {runs[k]['episodes']} episodes (budget)"
             rows.append(row)
         if args.breakdown:
             rows[-1]["breakdown"] = {}

@@ -650,7 +650,7 @@ def _program_order(h, p):
     program (below 0 or p and above) come first and belong to no run.
 
     A counting sort (one-hot, prefix sums, one scatter): the same order as a
-    stable argsort, which on a CPU costs several times more for a few thousand
+    stable argsort, which on a CPU costs about twice as much for a few thousand
     rows."""
     rows = h.shape[0]
     h = jnp.where((h >= 0) & (h < p), h, -1).astype(jnp.int32) + 1  # 0: no program

@@ -12,7 +12,7 @@ with and without it (tests/runtime/test_compile_cache.py).
 
 Where: ``HDSL_COMPILE_CACHE`` names the folder; unset, it is
 ``$XDG_CACHE_HOME/hdsl/xla`` (``~/.cache/hdsl/xla``); ``off`` (or ``0``,
-``none``, ``false``) turns it off. A user who configured JAX's own cache
+``none``, ``false``, ``no``, or empty) turns it off. A user who configured JAX's own cache
 (``JAX_COMPILATION_CACHE_DIR`` or ``jax.config``) keeps it: nothing changes.
 Every program is written (``MIN_COMPILE_S`` = 0): the simulator, and the
 twenty-odd small eager programs a run compiles, which are quicker to read back
