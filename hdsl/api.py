@@ -257,6 +257,29 @@ def simulate(team: Chromosome, blue: HeuristicTable, *, red: HeuristicTable | No
     return Simulation(wins / episodes, wins, episodes, out)
 
 
+def difficulty(blue: HeuristicTable | None = None, *, red: HeuristicTable | None = None, sim: SimConfig | None = None,
+               reds: Sequence[int] = (5, 10, 20, 30, 50, 100), ratios: Sequence[float] = (1.0, 1.3, 1.5),
+               population: int = 48, episodes: int = 64, seed: int = 0) -> list:
+    """The difficulty curve (``hdslc difficulty``): for each R in ``reds`` and B/R in
+    ``ratios``, the win rates of a random population (mean; top 10% and best chosen on
+    half the episodes, reported on the other half) and of every program of ``blue``
+    (default: the shipped library) as a homogeneous team, on the same episodes.
+    A list of ``Row`` (reds, blues, ratio, policy, win, lo, hi, episodes,
+    kills_per_loss, steps); ``hdsl.runtime.difficulty.check_monotone(rows)`` lists
+    every rise with R beyond the intervals (none: the scenario gets no easier as it grows)."""
+    from hdsl.runtime.difficulty import difficulty_curve
+
+    if any(not isinstance(r, int) or isinstance(r, bool) or r < 1 for r in reds):
+        raise UserError(f"reds: every value must be a whole number >= 1, got {list(reds)}")
+    if any(not isinstance(q, (int, float)) or isinstance(q, bool) or not q > 0 for q in ratios):
+        raise UserError(f"ratios: every value must be a number > 0, got {list(ratios)}")
+    if population < 1 or episodes < 2:
+        raise UserError(f"population must be >= 1 and episodes >= 2, got {population} and {episodes}")
+    blue = compile(builtin=True) if blue is None else blue
+    return difficulty_curve(blue, red or attacker(), _sim(sim), reds=tuple(reds), ratios=tuple(ratios),
+                            population=population, episodes=episodes, seed=seed)
+
+
 @dataclass(frozen=True)
 class Rendering:
     """One recorded episode and the pictures drawn from it."""
@@ -451,7 +474,7 @@ def generate(base_url: str, model: str, out_dir: PathLike, *, api_key: str | Non
 # In the order of a study (docs/api.md follows it).
 __all__ = [
     "load", "check", "compile", "attacker", "source", "certify", "example_view", "reference_act",
-    "config", "use_cpu_cores", "use_compile_cache", "launch", "leave", "team", "simulate", "render", "evolve", "allocate", "load_ptable", "run",
+    "config", "use_cpu_cores", "use_compile_cache", "launch", "leave", "team", "simulate", "difficulty", "render", "evolve", "allocate", "load_ptable", "run",
     "prompt", "ingest", "generate",
     "Library", "Simulation", "Rendering", "HdslError", "UserError", "InternalError",
 ]

@@ -46,6 +46,17 @@ _DEFAULT_WAREHOUSES: tuple[Point, ...] = (
 )
 
 
+# Named sets of constants: each maps fields to the values that differ from the
+# field defaults below (which are DEFAULT_SCENARIO's). "dense-ring" is the
+# calibration before 2026-12 (every red launches at once on the fixed ring, so
+# the swarm crowds the target as R grows); it stays so that old runs reproduce.
+DEFAULT_SCENARIO = "dense-ring"
+SCENARIOS: dict[str, dict[str, Any]] = {
+    "dense-ring": {},
+}
+SCENARIO_NAMES = tuple(SCENARIOS)
+
+
 class ConfigError(UserError, ValueError):
     """A configuration that cannot be used; the message names the file and the field."""
 
@@ -73,9 +84,18 @@ def reject_bools(model: type[BaseModel], data: Any) -> Any:
 
 
 class SimConfig(BaseModel):
-    """Every constant of the engagement model (paper, supplementary "Formal Problem Definition")."""
+    """Every constant of the engagement model (paper, supplementary "Formal Problem Definition").
+
+    `scenario` names a set of constants (SCENARIOS); a field given explicitly
+    overrides its scenario's value, e.g. ``SimConfig(scenario="dense-ring", dt=0.05)``."""
 
     model_config = ConfigDict(frozen=True, extra="forbid", validate_default=True)
+
+    scenario: str = Field(
+        DEFAULT_SCENARIO,
+        description="The named set of constants the other fields start from (SCENARIOS): "
+        f"{', '.join(repr(n) for n in SCENARIO_NAMES)}. A field set explicitly overrides it.",
+    )
 
     # -------------------------------------------------------------- time
     dt: float = Field(
@@ -158,10 +178,25 @@ class SimConfig(BaseModel):
         "step dies without harming the target). 'target_first': the reverse.",
     )
 
+    collision_test: Literal["sampled", "swept"] = Field(
+        "sampled",
+        description="How a blue-red contact is detected. 'sampled': within blue_radius + red_radius "
+        "at the end of a step (so dt must be small enough that a head-on pair cannot jump through "
+        "each other). 'swept': at any moment of the step, each agent moving in a straight line from "
+        "its position before the move (its closest approach), so contact radii may be smaller than "
+        "a step's travel.",
+    )
+
     @model_validator(mode="before")
     @classmethod
     def _no_bools(cls, data: Any) -> Any:
-        return reject_bools(cls, data)
+        data = reject_bools(cls, data)
+        if isinstance(data, Mapping):
+            name = data.get("scenario", DEFAULT_SCENARIO)
+            if not isinstance(name, str) or name not in SCENARIOS:
+                raise ValueError(f"scenario: no scenario {json.dumps(name)} (known: {', '.join(SCENARIO_NAMES)})")
+            data = {**SCENARIOS[name], **data}
+        return data
 
     @model_validator(mode="after")
     def _check(self) -> SimConfig:
@@ -184,7 +219,7 @@ class SimConfig(BaseModel):
         # (v_b + v_r) per second moves (v_b + v_r) * dt per step; if that exceeds the
         # diameter of the collision disc, the pair can jump through each other unseen.
         reach = self.blue_radius + self.red_radius
-        if (self.blue_max_speed + self.red_max_speed) * self.dt > 2 * reach:
+        if self.collision_test == "sampled" and (self.blue_max_speed + self.red_max_speed) * self.dt > 2 * reach:
             bad("dt", f"too large: (blue_max_speed + red_max_speed) * dt = "
                 f"{(self.blue_max_speed + self.red_max_speed) * self.dt:g} exceeds "
                 f"2 * (blue_radius + red_radius) = {2 * reach:g}, so a head-on pair could pass "

@@ -197,7 +197,7 @@ class Outcome:
     steps: jax.Array  # () int32: the step at which the episode ended
     cause: jax.Array  # () int32: a Cause
     reds_destroyed: jax.Array  # () int32: reds killed by blues
-    blues_lost: jax.Array  # () int32: blues dead at the end
+    blues_lost: jax.Array  # () int32: blues dead at the end (of those present: padding not counted)
 
 
 @_pytree
@@ -391,9 +391,21 @@ def _fly(team: Team, intent: Intent, config: SimConfig, side: str) -> Team:
                    speed=jnp.where(a, speed, team.speed), dir=jnp.where(a[:, None], direction, team.dir))
 
 
-def _intercepts(blue_pos, blue_alive, red_pos, red_alive, reach):
-    """(blue_hit (N,), red_hit (R,)): living agents within reach of a living foe."""
+def _intercepts(blue_pos, blue_alive, red_pos, red_alive, reach, blue_from=None, red_from=None):
+    """(blue_hit (N,), red_hit (R,)): living agents within reach of a living foe.
+
+    With blue_from / red_from (the positions before this step's move), "within
+    reach" means at any moment of the step, both moving in a straight line
+    (the swept test); without, at the end of the step only (the sampled test)."""
     d = blue_pos[:, None] - red_pos[None]  # (N, R, 2) (batch-last: (N, R, 2, S))
+    if blue_from is not None:
+        # Closest approach of the pair's relative motion d0 -> d over the step.
+        d0 = blue_from[:, None] - red_from[None]
+        dd = d - d0
+        den = dd[:, :, 0] * dd[:, :, 0] + dd[:, :, 1] * dd[:, :, 1]
+        num = -(d0[:, :, 0] * dd[:, :, 0] + d0[:, :, 1] * dd[:, :, 1])
+        u = jnp.clip(num / jnp.maximum(den, jnp.float32(1e-12)), 0.0, 1.0)
+        d = d0 + u[:, :, None] * dd
     near = (d[:, :, 0] * d[:, :, 0] + d[:, :, 1] * d[:, :, 1]) <= reach * reach
     hit = near & blue_alive[:, None] & red_alive[None, :]
     return jnp.any(hit, axis=1), jnp.any(hit, axis=0)
@@ -404,10 +416,17 @@ def _at_target(red_pos, red_alive, target, reach):
     return red_alive & ((d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]) <= reach * reach)
 
 
-def resolve_collisions(state: State, config: SimConfig) -> State:
+def resolve_collisions(state: State, config: SimConfig, before: State | None = None) -> State:
     """Remove the agents that collide at their current positions (see the module
-    doc), update the target and the kill count. Time and termination unchanged."""
+    doc), update the target and the kill count. Time and termination unchanged.
+
+    With config.collision_test == "swept", blue-red pairs are tested over the
+    whole step, from `before`'s positions (the state before the move; None:
+    no motion, the sampled test)."""
     f = jnp.float32
+    swept = config.collision_test == "swept" and before is not None
+    blue_from = before.blue.pos if swept else None
+    red_from = before.red.pos if swept else None
     target = _target(config, state.t)
     pair = f(config.blue_radius + config.red_radius)
     strike = f(config.red_radius + config.target_radius)
@@ -420,10 +439,10 @@ def resolve_collisions(state: State, config: SimConfig) -> State:
     if config.collision_order == "target_first":
         at_target = strikes(red_alive)
         red_alive = red_alive & ~at_target
-        blue_hit, red_hit = _intercepts(blue.pos, blue.alive, red.pos, red_alive, pair)
+        blue_hit, red_hit = _intercepts(blue.pos, blue.alive, red.pos, red_alive, pair, blue_from, red_from)
         red_alive = red_alive & ~red_hit
     else:  # intercept_first
-        blue_hit, red_hit = _intercepts(blue.pos, blue.alive, red.pos, red_alive, pair)
+        blue_hit, red_hit = _intercepts(blue.pos, blue.alive, red.pos, red_alive, pair, blue_from, red_from)
         red_alive = red_alive & ~red_hit
         at_target = strikes(red_alive)
         red_alive = red_alive & ~at_target
@@ -472,7 +491,10 @@ def _step(keys: EpisodeKeys, state: State, chromosome: Chromosome, tables: Table
     # fuses the whole controller and dynamics into the pairwise collision test
     # and recomputes each agent's move once per foe, ~2x the cost of the rest
     # of a step. (XLA's CPU pipeline drops optimization barriers before fusion.)
-    hit = lax.cond(jnp.all(moved.done), lambda s: s, lambda s: resolve_collisions(s, config), moved)
+    if config.collision_test == "swept":
+        hit = lax.cond(jnp.all(moved.done), lambda s, b: s, lambda s, b: resolve_collisions(s, config, b), moved, state)
+    else:
+        hit = lax.cond(jnp.all(moved.done), lambda s: s, lambda s: resolve_collisions(s, config), moved)
     hit = replace(hit, t=hit.t + 1)
     cause = end_cause(hit, config)
     new = replace(hit, done=cause != Cause.RUNNING, cause=cause)
@@ -490,7 +512,7 @@ def outcome(state: State) -> Outcome:
     win = state.done & state.target_alive & ~jnp.any(state.red.alive, axis=0)
     return Outcome(
         win=win, steps=state.t, cause=state.cause, reds_destroyed=state.reds_destroyed,
-        blues_lost=jnp.sum(~state.blue.alive, axis=0, dtype=jnp.int32),
+        blues_lost=jnp.sum(~state.blue.alive & (state.blue.squad >= 0), axis=0, dtype=jnp.int32),  # absent (padding) blues not counted
     )
 
 

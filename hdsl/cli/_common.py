@@ -17,7 +17,7 @@ EXIT_INTERNAL = 3
 
 # Each module defines add_parser(subparsers); its parser sets func=run(args, ui) -> int.
 _COMMAND_MODULES = (
-    "check", "fmt", "compile", "grammar", "builtins", "sim", "evolve", "dp", "run", "llm", "lsp",
+    "check", "fmt", "compile", "grammar", "builtins", "sim", "evolve", "dp", "run", "difficulty", "llm", "lsp",
 )
 
 

@@ -306,6 +306,41 @@ class TestCollisions:
         assert not bool(out.target_alive) and alive(out.red) == [False, True] and alive(out.blue) == [True]
 
 
+class TestSweptCollisions:
+    """collision_test = "swept": a blue-red pair meets if its closest approach during the step is within reach."""
+
+    def cfg(self, config):
+        return config.model_copy(update={"collision_test": "swept", "blue_radius": 0.005, "red_radius": 0.005})
+
+    def resolve(self, tables, config, blue_from, red_from, blue_to, red_to):
+        before, _ = hand_state(config, tables, blue_from, red_from)
+        after, _ = hand_state(config, tables, blue_to, red_to)
+        return jax.jit(sim.resolve_collisions, static_argnames=("config",))(after, config, before)
+
+    def test_a_pair_that_crosses_within_a_step_meets(self, constant_tables, config):
+        cfg = self.cfg(config)  # reach 0.01; the pair ends 0.04 apart, having passed through each other
+        out = self.resolve(constant_tables(), cfg, [(0.50, 0.5)], [(0.56, 0.5)], [(0.55, 0.5)], [(0.51, 0.5)])
+        assert alive(out.blue) == [False] and alive(out.red) == [False] and int(out.reds_destroyed) == 1
+        sampled = _resolve(hand_state(cfg, constant_tables(), [(0.55, 0.5)], [(0.51, 0.5)])[0],
+                           cfg.model_copy(update={"collision_test": "sampled"}))
+        assert alive(sampled.blue) == [True]  # the end positions alone miss it
+
+    def test_a_near_miss_beyond_reach_survives(self, constant_tables, config):
+        cfg = self.cfg(config)  # closest approach 0.012 > 0.01
+        out = self.resolve(constant_tables(), cfg, [(0.50, 0.5)], [(0.56, 0.512)], [(0.55, 0.5)], [(0.51, 0.512)])
+        assert alive(out.blue) == [True] and alive(out.red) == [True]
+
+    def test_a_pair_at_rest_is_the_sampled_test(self, constant_tables, config):
+        cfg = self.cfg(config)
+        out = self.resolve(constant_tables(), cfg, [(0.5, 0.5)], [(0.509, 0.5)], [(0.5, 0.5)], [(0.509, 0.5)])
+        assert alive(out.blue) == [False] and alive(out.red) == [False]
+
+    def test_swept_lifts_the_step_size_check(self, config):
+        with pytest.raises(ValueError, match="too large"):
+            SimConfig(scenario="dense-ring", blue_radius=0.002, red_radius=0.002)
+        SimConfig(scenario="dense-ring", blue_radius=0.002, red_radius=0.002, collision_test="swept")
+
+
 # ---------------------------------------------------------------- termination
 
 
