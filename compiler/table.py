@@ -13,7 +13,8 @@ from typing import Sequence
 
 from hdsl.compiler import codegen
 from hdsl.dsl.checker import CheckedProgram
-from hdsl.dsl.diagnostics import NO_SPAN, Diagnostic, DiagnosticError
+from hdsl.dsl.errors import UserError
+from hdsl.dsl.diagnostics import DiagnosticError
 from hdsl.dsl.frontend import check_paths, check_sources, read_files
 
 
@@ -97,15 +98,34 @@ def build_table(paths: Sequence[str | Path] = (), sources: Sequence[tuple[str, s
 
     The front end is ``dsl.frontend.check_paths``. Raises DiagnosticError with
     every diagnostic when anything fails to check."""
+    check_kind(kind)
     front = check_paths(paths, sources)
-    diags = list(front.diagnostics)
-    programs = [cp for cp in front.programs if cp.kind == kind] if not diags else list(front.programs)
-    if not diags and not programs:
-        where = next(iter(front.sources), "<no input>")
-        diags.append(Diagnostic(where, NO_SPAN, f"no {kind} programs to compile", "empty"))
-    if diags:
-        raise DiagnosticError(diags, dict(front.sources))
-    return HeuristicTable(programs)
+    if front.diagnostics:
+        raise DiagnosticError(list(front.diagnostics), dict(front.sources))
+    return HeuristicTable(programs_of_kind(front.programs, kind, list(front.sources)))
+
+
+#: The kinds of program a table holds, and what each is.
+KINDS = {"heuristic": "defender heuristics", "attacker": "attackers"}
+
+
+def check_kind(kind) -> str:
+    """`kind` when it is a kind of program ("heuristic" or "attacker"); else UserError."""
+    if kind not in KINDS:
+        raise UserError(f"kind must be 'heuristic' (defenders) or 'attacker', got {kind!r}")
+    return kind
+
+
+def programs_of_kind(programs: Sequence[CheckedProgram], kind: str, files: Sequence[str]) -> list[CheckedProgram]:
+    """The programs of one kind; a UserError naming the files read and the kinds they hold when there is none."""
+    chosen = [cp for cp in programs if cp.kind == kind]
+    if chosen:
+        return chosen
+    shown = ", ".join(files[:3]) + (f" and {len(files) - 3} more" if len(files) > 3 else "")
+    found = sorted({cp.kind for cp in programs})
+    held = f"they hold only {' and '.join(KINDS[k] for k in found)}" if found else "they hold no program"
+    where = f"the {len(files)} file{'s' * (len(files) != 1)} read ({shown})" if files else "no input files"
+    raise UserError(f"no {kind} programs to compile in {where}: {held}")
 
 
 # The front end's entry points under the names this module has always exported.

@@ -103,16 +103,13 @@ class Library:
 
     def compile(self, kind: str = "heuristic") -> HeuristicTable:
         """The programs of one kind (``"heuristic"`` or ``"attacker"``) compiled into a
-        ``HeuristicTable``. Raises ``DiagnosticError`` if anything failed to check."""
-        from hdsl.compiler.table import HeuristicTable
-        from hdsl.dsl.diagnostics import NO_SPAN, Diagnostic, DiagnosticError
+        ``HeuristicTable``. Raises ``DiagnosticError`` if anything failed to check, a
+        ``UserError`` when no program is of that kind."""
+        from hdsl.compiler.table import HeuristicTable, check_kind, programs_of_kind
 
+        check_kind(kind)
         self.raise_for_errors()
-        programs = [cp for cp in self.programs if cp.kind == kind]
-        if not programs:
-            where = next(iter(self.sources), "<no input>")
-            raise DiagnosticError([Diagnostic(where, NO_SPAN, f"no {kind} programs to compile", "empty")], dict(self.sources))
-        return HeuristicTable(programs)
+        return HeuristicTable(programs_of_kind(self.programs, kind, list(self.sources)))
 
 
 def _inputs(paths: PathLike | Iterable[PathLike], builtin: bool) -> list[str]:
@@ -152,7 +149,11 @@ def compile(paths: PathLike | Iterable[PathLike] = (), *, sources: Sequence[tupl
     a ``HeuristicTable``, the object the simulator runs. ``builtin=True`` puts the
     shipped library first; with no input at all, the shipped library (or, for
     ``kind="attacker"``, the default attacker). Raises ``DiagnosticError`` (a
-    ``UserError``) with every diagnostic."""
+    ``UserError``) with every diagnostic; a ``UserError`` for a ``kind`` that is
+    neither, or no program of that kind."""
+    from hdsl.compiler.table import check_kind
+
+    check_kind(kind)
     if not builtin and not sources and not _inputs(paths, False):
         if kind == "attacker":
             return attacker()
@@ -214,45 +215,141 @@ def use_compile_cache() -> str | None:
 def _sim(sim: SimConfig | None) -> SimConfig:
     from hdsl.runtime.config import SimConfig
 
-    return SimConfig() if sim is None else sim
+    if sim is None:
+        return SimConfig()
+    if not isinstance(sim, SimConfig):
+        raise UserError(f"sim must be a SimConfig (hdsl.SimConfig(), or hdsl.config(...).sim), got {type(sim).__name__}")
+    return sim
 
 
-def team(spec: str | Mapping[str, Any], blue: HeuristicTable, reds: int, *, sim: SimConfig | None = None) -> Chromosome:
+_KIND_HINT = {"heuristic": "a defender table (hdsl.compile(...))", "attacker": "an attacker table (hdsl.attacker(...))"}
+
+
+def _table(table: Any, kind: str, arg: str) -> HeuristicTable:
+    """`table` when it is a compiled table of `kind`; else UserError naming the argument."""
+    from hdsl.compiler.table import HeuristicTable
+
+    if not isinstance(table, HeuristicTable):
+        raise UserError(f"{arg}: expected {_KIND_HINT[kind]}, got {type(table).__name__}")
+    if table.kind != kind:
+        raise UserError(f"{arg}: expected {_KIND_HINT[kind]}, got {_KIND_HINT[table.kind].split(' (')[0]} "
+                        f"({', '.join(table.names)})")
+    return table
+
+
+# The table each team hdsl.team() built was built for, by id(team): (weak reference, table hash).
+_TEAM_TABLES: dict[int, tuple[Any, str]] = {}
+
+
+def _remember(chrom: Chromosome, blue: HeuristicTable) -> Chromosome:
+    import weakref
+
+    key = id(chrom)
+    _TEAM_TABLES[key] = (weakref.ref(chrom, lambda _ref: _TEAM_TABLES.pop(key, None)), blue.hash)
+    return chrom
+
+
+def team(spec: str | Sequence[str] | Mapping[str, Any], blue: HeuristicTable, reds: int, *,
+         sim: SimConfig | None = None) -> Chromosome:
     """A blue team facing ``reds`` attackers, from ``"heuristic[:warehouse], ..."``
-    (default parameters) or a mapping as in a ``hdslc sim --team-file`` JSON file
-    (``{"agents": [{"heuristic", "warehouse", "params", "squad"}], "groups": [...]}``).
-    Raises ``TeamError`` for an unknown heuristic, parameter or warehouse."""
+    or a list of such names (default parameters), or a mapping as in a ``hdslc sim
+    --team-file`` JSON file (``{"agents": [{"heuristic", "warehouse", "params",
+    "squad"}], "groups": [...]}``). Raises ``TeamError`` for an unknown heuristic,
+    parameter or warehouse, a bad value, or ``reds`` < 1."""
     from hdsl.runtime import teams
 
+    blue = _table(blue, "heuristic", "blue")
+    reds = teams.check_reds(reds)
     n_wh = _sim(sim).n_warehouses
     if isinstance(spec, str):
-        return teams.parse_team(spec, blue, reds, n_wh)
-    return teams.from_json(dict(spec), blue, reds, n_wh)
+        chrom = teams.parse_team(spec, blue, reds, n_wh)
+    elif isinstance(spec, Mapping):
+        chrom = teams.from_json(dict(spec), blue, reds, n_wh)
+    elif isinstance(spec, (list, tuple)) and spec and all(isinstance(x, str) for x in spec):
+        if any("," in x for x in spec):
+            raise teams.TeamError(f"team: a list holds one 'heuristic[:warehouse]' per defender, got {list(spec)!r}")
+        chrom = teams.parse_team(", ".join(spec), blue, reds, n_wh)
+    else:
+        raise teams.TeamError(
+            "team: expected 'heuristic[:warehouse], ...', a list of such names, or a mapping "
+            f'{{"agents": [...], "groups": [...]}}, got {type(spec).__name__} {spec!r:.60}')
+    return _remember(chrom, blue)
+
+
+def _fits(team: Any, blue: HeuristicTable, red: HeuristicTable) -> None:
+    """Raise TeamError unless `team` is one chromosome that runs on `blue`."""
+    from hdsl.runtime.chromosome import Chromosome
+    from hdsl.runtime.sim import Tables, check_inputs
+    from hdsl.runtime.teams import TeamError
+
+    if not isinstance(team, Chromosome):
+        raise TeamError(f"team: expected a team from hdsl.team(...), got {type(team).__name__}")
+    made = _TEAM_TABLES.get(id(team))
+    if made is not None and made[0]() is team and made[1] != blue.hash:
+        raise TeamError(f"team: it was built for another defender table than this one ({', '.join(blue.names)}); "
+                        "build it with hdsl.team(..., blue) for the table you simulate")
+    if team.batch_shape != ():
+        raise TeamError(f"team: expected one team, got a population of shape {team.batch_shape}")
+    try:
+        check_inputs(team, Tables(blue, red))
+    except ValueError as exc:
+        raise TeamError(f"team: does not fit this defender table ({', '.join(blue.names)}): {exc}; "
+                        "build it with hdsl.team(..., blue) for the table you simulate") from None
+
+
+def _int_arg(name: str, value: Any, lo: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise UserError(f"{name} must be an integer >= {lo}, got {value!r}")
+    if value < lo:
+        raise UserError(f"{name} must be >= {lo}, got {value}")
+    return value
 
 
 @dataclass(frozen=True)
 class Simulation:
-    """The results of one team over ``episodes`` episodes."""
+    """The results of one team over ``episodes`` episodes. ``outcomes.cause`` holds
+    ``hdsl.Cause`` values (an ``IntEnum``: ``REDS_DESTROYED`` 1, ``TARGET_HIT`` 2,
+    ``BLUES_DESTROYED`` 3, ``TIMEOUT`` 4); ``causes`` names them."""
 
     win_rate: float
     wins: int
     episodes: int
     outcomes: Outcome  # leaves (E,): win, steps, cause, reds_destroyed, blues_lost
 
+    @property
+    def causes(self) -> dict[str, int]:
+        """How many episodes ended for each reason, by ``hdsl.Cause`` name (causes that never occurred left out)."""
+        import numpy as np
+
+        from hdsl.runtime.sim import Cause
+
+        counts = np.bincount(np.asarray(self.outcomes.cause).ravel(), minlength=len(Cause))
+        return {c.name: int(counts[c]) for c in Cause if counts[c]}
+
+    def __repr__(self) -> str:
+        return (f"Simulation(win_rate={self.win_rate:.3f}, wins={self.wins}, episodes={self.episodes}, "
+                f"causes={self.causes})")
+
 
 def simulate(team: Chromosome, blue: HeuristicTable, *, red: HeuristicTable | None = None, episodes: int = 100,
              seed: int = 0, sim: SimConfig | None = None) -> Simulation:
     """Run one team over ``episodes`` episodes (episode e has key fold_in(key(seed), e),
     the same for every team: common random numbers). ``red`` defaults to the
-    shipped attacker, ``sim`` to the calibrated ``SimConfig()``."""
+    shipped attacker, ``sim`` to the calibrated ``SimConfig()``. Raises ``UserError``
+    for a table of the wrong kind (a defender table as ``red``), a team that does not
+    fit ``blue`` (``TeamError``) or a bad argument."""
     import jax
     import numpy as np
 
     from hdsl.runtime.sim import Tables, run_batch
 
-    if episodes < 1:
-        raise UserError(f"episodes must be at least 1, got {episodes}")
-    out = run_batch(jax.random.key(seed), team, episodes, Tables(blue, red or attacker()), _sim(sim))
+    blue = _table(blue, "heuristic", "blue")
+    red = attacker() if red is None else _table(red, "attacker", "red")
+    episodes = _int_arg("episodes", episodes, 1)
+    seed = _int_arg("seed", seed, 0)
+    sim = _sim(sim)
+    _fits(team, blue, red)
+    out = run_batch(jax.random.key(seed), team, episodes, Tables(blue, red), sim)
     wins = int(np.asarray(out.win).sum())
     return Simulation(wins / episodes, wins, episodes, out)
 
@@ -274,7 +371,12 @@ def render(team: Chromosome, blue: HeuristicTable, out_dir: PathLike, *, red: He
     from hdsl.runtime import render as R
     from hdsl.runtime.sim import Tables
 
-    tr = R.record(jax.random.key(seed), team, Tables(blue, red or attacker()), _sim(sim))
+    blue = _table(blue, "heuristic", "blue")
+    red = attacker() if red is None else _table(red, "attacker", "red")
+    seed = _int_arg("seed", seed, 0)
+    sim = _sim(sim)
+    _fits(team, blue, red)
+    tr = R.record(jax.random.key(seed), team, Tables(blue, red), sim)
     return Rendering(tr, tuple(R.render_all(tr, Path(out_dir), stem=stem, gif=gif)))
 
 

@@ -72,8 +72,14 @@ def test_check_and_compile():
     assert "def h_towards_target" in hdsl.source(table)
     assert hdsl.compile().names[:2] == ("straight", "chase")  # no input: the shipped library
     assert hdsl.compile(kind="attacker").names == ("sinusoid",)
-    with pytest.raises(DiagnosticError, match="no attacker programs"):
+    with pytest.raises(hdsl.UserError, match=r"no attacker programs to compile in the 1 file read \(t.hdsl\): "
+                                             "they hold only defender heuristics") as caught:
         hdsl.compile(sources=[("t.hdsl", GOOD)], kind="attacker")
+    assert ":1:1" not in str(caught.value)  # not pinned on the file's first line
+    with pytest.raises(hdsl.UserError, match="kind must be 'heuristic' \\(defenders\\) or 'attacker', got 'defender'"):
+        hdsl.compile(kind="defender")
+    with pytest.raises(hdsl.UserError, match="kind must be"):
+        hdsl.load(sources=[("t.hdsl", GOOD)]).compile("defender")
 
 
 def test_user_errors_from_the_api():

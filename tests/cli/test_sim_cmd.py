@@ -23,4 +23,16 @@ def test_sim_team_errors_are_located(tmp_path, capsys):
     bad = tmp_path / "team.json"
     bad.write_text('{"agents": [{"heuristic": "chase", "params": {"pick": 9}}]}')
     assert main(["sim", "--reds", "2", "--team-file", str(bad), "--out", str(tmp_path)]) == 2
-    assert "outside 0..4" in capsys.readouterr().err
+    assert f"{bad}: agents[0]: param pick: expected an integer in 0..4, got 9" in capsys.readouterr().err
+    # A value of the wrong type: a located usage error (exit 2), not a crash with a traceback (exit 3).
+    bad.write_text('{"agents": [{"heuristic": "chase"}, {"heuristic": "chase", "params": {"pick": "one"}}]}')
+    assert main(["sim", "--reds", "3", "--team-file", str(bad), "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert f"{bad}: agents[1]: param pick: expected an integer in 0..4, got 'one'" in err and "Traceback" not in err
+    for team, want in (('{"agents": [{"heuristic": "chase", "warehouse": "0"}]}', "agents[0]: warehouse must be an integer"),
+                       ('{"agents": [{"heuristic": "chase", "params": [1]}]}', "'params' must be an object"),
+                       ('{"agents": [{"heuristic": "chase"}], "groups": [1, "2"]}', "groups: expected a non-empty list"),
+                       ('{"agents": [{"heuristic": 3}]}', "agents[0]: a heuristic is named by a string")):
+        bad.write_text(team)
+        assert main(["sim", "--reds", "3", "--team-file", str(bad), "--out", str(tmp_path)]) == 2, team
+        assert want in capsys.readouterr().err, team
