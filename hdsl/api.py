@@ -450,8 +450,9 @@ def allocate(p: Any, reds: int, blues: int, *, k: int | None = None, b_max: int 
     """Stage 2 (what ``hdslc dp`` runs): the ``top`` best splits of ``reds``
     attackers into groups of at most ``k``, each with its own defenders, maximising
     the product of ``p[r-1][b-1]`` (a win-rate table, rows reds, columns blues).
-    ``use_all``: exactly ``blues`` defenders (else at most). Raises
-    ``InfeasibleError``, ``TableError`` or ``ArgumentError`` (all ``UserError``)."""
+    ``use_all``: exactly ``blues`` defenders (else at most). A NaN cell was never
+    measured and is left out. Raises ``InfeasibleError`` (also when only unmeasured
+    cells could serve the request), ``TableError`` or ``ArgumentError`` (all ``UserError``)."""
     from hdsl.runtime import dp
 
     return dp.solve(p, reds, blues, k=k, b_max=b_max, top=top, use_all=use_all)
@@ -459,7 +460,8 @@ def allocate(p: Any, reds: int, blues: int, *, k: int | None = None, b_max: int 
 
 def load_ptable(path: PathLike) -> Any:
     """A win-rate table from a JSON file or a run directory (``stage1/ptable.json``),
-    as ``hdslc dp --table`` reads it: an (R, B) array."""
+    as ``hdslc dp --table`` reads it: an (R, B) array, NaN in every cell that was
+    never measured (0 episodes), which ``allocate`` leaves out."""
     from hdsl.runtime import dp
 
     return dp.load_table(path)[0]

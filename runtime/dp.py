@@ -57,6 +57,14 @@ product. A cell that is exactly 0 has log ``-inf`` and still yields a (worthless
 allocation; an empty slot is ``NaN``, which sorts after ``-inf``. Use ``smooth``
 on Stage 1 counts, ``(wins + 1) / (episodes + 2)``, so no cell is exactly 0.
 
+Unmeasured cells
+----------------
+A cell ``P(r, b)`` that is ``NaN`` (``null`` in a JSON table; any cell measured
+over 0 episodes) was never measured: it is left out of the DP, as if its group
+type did not exist. Smoothing would otherwise invent a rate for it,
+``(0 + 1) / (0 + 2) = 0.5``. ``unmeasured`` lists such cells; a request that
+only they could serve is an ``InfeasibleError`` that says so.
+
 Ties are broken deterministically: between equal values the allocation found
 with earlier (smaller) group types wins, and with ``use_all=False`` the one
 using fewer defenders.
@@ -87,6 +95,7 @@ __all__ = [
     "operation_count",
     "paper_bound",
     "smooth",
+    "unmeasured",
     "solve",
     "validate",
     "value_curve",
@@ -184,17 +193,38 @@ class Allocation:
 # --------------------------------------------------------------------------- #
 
 
-def check_table(p: Any, source: str = "table") -> np.ndarray:
+def check_table(p: Any, source: str = "table", *, missing: str | None = None) -> np.ndarray:
     """Return ``p`` as a validated float64 array of shape ``(k, b_max)``.
 
     ``p[i, j]`` is the win rate of ``j+1`` blues against ``i+1`` reds. Raises
     ``TableError`` (naming ``source``) unless the table is a non-empty,
-    rectangular 2-D array of finite numbers in ``[0, 1]``.
+    rectangular 2-D array of finite numbers in ``[0, 1]``. With ``missing``,
+    unmeasured cells are allowed and come back as NaN: ``"null"`` accepts None
+    (JSON null), ``"nan"`` None and NaN too; at least one cell must be measured.
     """
-    return _to_matrix(p, source, "p", lo=0.0, hi=1.0)
+    out = _to_matrix(p, source, "p", lo=0.0, hi=1.0, missing=missing)
+    if missing and np.isnan(out).all():
+        raise TableError(f"{source}: no cell was measured (every cell is unmeasured), so no allocation can be scored")
+    return out
 
 
-def _to_matrix(obj: Any, source: str, name: str, *, lo: float, hi: float | None) -> np.ndarray:
+def unmeasured(p: Any, k: int | None = None, b_max: int | None = None) -> list[tuple[int, int]]:
+    """The cells ``(reds, blues)`` of a table that were never measured (NaN), within
+    ``k`` rows and ``b_max`` columns (default: all): the DP leaves them out."""
+    p = check_table(p, missing="nan")
+    rows, cols = p.shape
+    k = rows if k is None else min(k, rows)
+    b_max = cols if b_max is None else min(b_max, cols)
+    return [(int(i) + 1, int(j) + 1) for i, j in np.argwhere(np.isnan(p[:k, :b_max]))]
+
+
+def mask_unmeasured(p: Any, measured: Any) -> np.ndarray:
+    """``p`` as float64 with NaN (unmeasured: left out of the DP) wherever ``measured`` is false."""
+    return np.where(np.asarray(measured, bool), np.asarray(p, np.float64), np.nan)
+
+
+def _to_matrix(obj: Any, source: str, name: str, *, lo: float, hi: float | None,
+               missing: str | None = None) -> np.ndarray:
     """Validate a nested list / array of numbers and return it as float64 2-D."""
     label = f"{source}: " if name == "p" else f"{source}: '{name}' "
     if isinstance(obj, np.ndarray):
@@ -221,6 +251,8 @@ def _to_matrix(obj: Any, source: str, name: str, *, lo: float, hi: float | None)
             raise TableError(f"{label}row {i} has {len(row)} entries, expected {width}")
         for j, x in enumerate(row, start=1):
             where = f"{label}row {i}, column {j} ({_plural(i, 'red')} vs {_plural(j, 'blue')})"
+            if missing and (x is None or (missing == "nan" and isinstance(x, float) and math.isnan(x))):
+                continue
             if isinstance(x, bool) or not isinstance(x, (int, float)):
                 raise TableError(f"{where} is {x!r}, not a number")
             if not math.isfinite(x):
@@ -228,11 +260,12 @@ def _to_matrix(obj: Any, source: str, name: str, *, lo: float, hi: float | None)
             if x < lo or (hi is not None and x > hi):
                 bounds = f"[{lo:g}, {hi:g}]" if hi is not None else f">= {lo:g}"
                 raise TableError(f"{where} is {x}, outside {bounds}")
-    return np.array(rows, dtype=np.float64)
+    return np.array([[math.nan if x is None else x for x in row] for row in rows], dtype=np.float64)
 
 
 def smooth(wins: Any, episodes: Any = None) -> np.ndarray:
     """Laplace-smoothed win rates ``(wins + 1) / (episodes + 2)``: no cell is exactly 0 or 1.
+    A cell of 0 episodes was never measured: NaN, which the DP leaves out.
 
     ``episodes`` is an array of the same shape as ``wins`` or one number for
     every cell. With ``episodes=None``, ``wins`` is taken to be a plain win-rate
@@ -255,7 +288,7 @@ def smooth(wins: Any, episodes: Any = None) -> np.ndarray:
         raise TableError(
             f"row {i + 1}, column {j + 1}: {w[i, j]:g} wins out of only {n[i, j]:g} episodes"
         )
-    return (w + 1.0) / (n + 2.0)
+    return np.where(n > 0, (w + 1.0) / (n + 2.0), np.nan)
 
 
 def load_table(path: str | Path) -> tuple[np.ndarray, dict[str, Any]]:
@@ -266,9 +299,12 @@ def load_table(path: str | Path) -> tuple[np.ndarray, dict[str, Any]]:
     ``"episodes"`` (arrays of the same shape, or one episode count for every
     cell), the smoothed rates ``(wins+1)/(episodes+2)`` are used instead of
     ``p``. A directory is read as a Stage 1 run: ``<dir>/stage1/ptable.json``.
+    A cell of 0 episodes, or ``null`` in ``p``, was never measured: it comes
+    back NaN and the DP leaves it out.
 
     Returns ``(p, meta)``: ``meta`` holds the file's other top-level keys, plus
-    ``"path"`` (the file read) and ``"smoothed"`` (whether counts were used).
+    ``"path"`` (the file read), ``"smoothed"`` (whether counts were used) and
+    ``"unmeasured"`` (the cells left out, as ``[reds, blues]`` pairs).
     Every problem raises ``TableError`` naming the file.
     """
     path = Path(path)
@@ -287,7 +323,10 @@ def load_table(path: str | Path) -> tuple[np.ndarray, dict[str, Any]]:
     except FileNotFoundError:
         raise TableError(f"{src}: no such file") from None
     except UnicodeDecodeError as exc:
-        raise TableError(f"{src}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+        kind = _binary_kind(file)
+        raise TableError(
+            f"{src}: {kind or 'not UTF-8 text (' + exc.reason + f' at byte {exc.start})'}; expected a JSON win-rate "
+            f"table {{\"p\": [[...], ...]}} or a run folder (with {PTABLE_RELPATH.as_posix()})") from None
     except OSError as exc:
         raise TableError(f"{src}: cannot read: {exc.strerror or exc}") from None
     try:
@@ -312,19 +351,32 @@ def load_table(path: str | Path) -> tuple[np.ndarray, dict[str, Any]]:
             p = smooth(wins, episodes)
         except TableError as exc:
             raise TableError(f"{src}: {exc}") from None
+        if np.isnan(p).all():
+            raise TableError(f"{src}: no cell was measured (every cell has 0 episodes)")
         if "p" in doc:
-            raw = check_table(doc["p"], src)
+            raw = check_table(doc["p"], src, missing="null")
             if raw.shape != p.shape:
                 raise TableError(f"{src}: 'p' has shape {raw.shape} but 'wins' has shape {p.shape}")
     elif "p" in doc:
-        p = check_table(doc["p"], src)
+        p = check_table(doc["p"], src, missing="null")
     else:
         raise TableError(f"{src}: no \"p\" key (nor \"wins\" and \"episodes\"): keys are {sorted(doc)}")
 
     meta = {key: value for key, value in doc.items() if key not in ("p", "wins", "episodes")}
     meta["path"] = src
     meta["smoothed"] = has_counts
+    meta["unmeasured"] = [list(c) for c in unmeasured(p)]
     return p, meta
+
+
+def _binary_kind(file: Path) -> str | None:
+    """What a binary file looks like, from its first bytes: an .npz (a zip) or None."""
+    try:
+        with open(file, "rb") as fh:
+            head = fh.read(4)
+    except OSError:
+        return None
+    return "a zip or .npz archive (such as a cell's library.npz), not a JSON table" if head == b"PK\x03\x04" else None
 
 
 def _json_kind(obj: Any) -> str:
@@ -396,6 +448,8 @@ def _fill(logp: np.ndarray, reds: int, blues: int, k: int, b_max: int, top: int)
     types = [(r, b) for r in range(1, min(k, reds) + 1) for b in range(1, min(b_max, blues) + 1)]
     for t, (r, b) in enumerate(types):
         lp = logp[r - 1, b - 1]
+        if np.isnan(lp):  # never measured: left out of the DP
+            continue
         width = blues + 1 - b  # states B' = b..blues take predecessors B' - b = 0..blues - b
         # Rows R0..R0+r-1 read rows R0-r..R0-1 only, which are final for types <= t,
         # so a block of r rows is updated at once.
@@ -515,10 +569,12 @@ def solve(
     are used; otherwise at most ``blues``. Fewer than ``top`` allocations come
     back only when fewer exist.
 
-    Raises ``InfeasibleError`` when no allocation exists, ``TableError`` for a
-    malformed table and ``ValueError`` for a nonsensical ``k``, ``b_max`` or ``top``.
+    Unmeasured (NaN) cells are left out (``unmeasured`` lists them). Raises
+    ``InfeasibleError`` when no allocation exists (saying so when only unmeasured
+    cells could serve it), ``TableError`` for a malformed table and
+    ``ArgumentError`` for a nonsensical ``k``, ``b_max`` or ``top``.
     """
-    p = check_table(p)
+    p = check_table(p, missing="nan")
     reds, blues, top = _check_int("reds", reds), _check_int("blues", blues), _check_int("top", top)
     if top < 1:
         raise ArgumentError(f"top must be at least 1, got {top}")
@@ -534,9 +590,22 @@ def solve(
         vals, nodes = tables.logv[reds, 1:].ravel(), tables.node[reds, 1:].ravel()
         order = np.argsort(-vals, kind="stable")[:top]
         vals, nodes = vals[order], nodes[order]
-    return [
-        _allocation(p, tables, int(n), float(v)) for v, n in zip(vals, nodes) if n >= 0
-    ]
+    found = [_allocation(p, tables, int(n), float(v)) for v, n in zip(vals, nodes) if n >= 0]
+    if not found:
+        _raise_unmeasured(p, reds, blues, k, b_max, use_all)
+    return found
+
+
+def _raise_unmeasured(p: np.ndarray, reds: int, blues: int, k: int, b_max: int, use_all: bool) -> None:
+    """The InfeasibleError for a request the measured cells cannot serve (only the unmeasured ones could)."""
+    left = unmeasured(p, k, b_max)
+    shown = ", ".join(f"{r}R×{b}B" for r, b in left[:8]) + (f" and {len(left) - 8} more" if len(left) > 8 else "")
+    measured = [(int(i) + 1, int(j) + 1) for i, j in np.argwhere(~np.isnan(p[:k, :b_max]))]
+    have = ", ".join(f"{r}R×{b}B" for r, b in measured[:8]) + (" ..." if len(measured) > 8 else "")
+    raise InfeasibleError(
+        f"{_plural(reds, 'attacker')} and {'exactly' if use_all else 'at most'} {_plural(blues, 'defender')} could only be "
+        f"served by cells that were never measured (0 episodes), which are left out: {shown}; the measured "
+        f"cells are {have or 'none'}")
 
 
 def value_curve(
@@ -556,7 +625,7 @@ def value_curve(
     This is the paper's resource trade-off: is an 11-defender team worth much
     more than a 10-defender one?
     """
-    p = check_table(p)
+    p = check_table(p, missing="nan")
     reds = _check_int("reds", reds)
     blues_list = [_check_int("blues", b) for b in blues_range]
     if not blues_list:
@@ -604,7 +673,7 @@ def fewest_blues(
     Searches ``B = 1..max_blues`` (default ``reds * b_max``, beyond which more
     defenders cannot all be placed); returns None if no B reaches the target.
     """
-    p = check_table(p)
+    p = check_table(p, missing="nan")
     if isinstance(target_rate, bool) or not isinstance(target_rate, (int, float)) or not 0.0 <= target_rate <= 1.0:
         raise ArgumentError(f"target_rate must be a number in [0, 1], got {target_rate!r}")
     _, bm = _resolve_sizes(p, k, b_max)
@@ -622,7 +691,7 @@ def validate(p: Any, allocation: Allocation | Sequence[tuple[int, int]]) -> floa
     ``allocation.value`` is not trusted: pass a refined table (Stage 4) to
     re-score an old allocation.
     """
-    p = check_table(p)
+    p = check_table(p, missing="nan")
     rows, cols = p.shape
     groups = allocation.groups if isinstance(allocation, Allocation) else tuple(allocation)
     if not groups:
@@ -641,6 +710,8 @@ def validate(p: Any, allocation: Allocation | Sequence[tuple[int, int]]) -> floa
                 f"group {i} ({r}R×{b}B) is outside the table, which covers "
                 f"1..{rows} reds and 1..{cols} blues"
             )
+        if math.isnan(p[r - 1, b - 1]):
+            raise ArgumentError(f"group {i} ({r}R×{b}B) uses a cell that was never measured (0 episodes)")
         value *= float(p[r - 1, b - 1])
     return value
 

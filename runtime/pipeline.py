@@ -97,7 +97,7 @@ def load_libraries(stage1_dir: Path, table_hash: str) -> dict[tuple[int, int], L
 
 
 def load_ptable(stage1_dir: Path) -> np.ndarray:
-    """Stage 1's held-out P(r, b) (rows reds 1.., columns blues 1..; a cell not evolved: 0)."""
+    """Stage 1's held-out P(r, b) (rows reds 1.., columns blues 1..; a cell not evolved: NaN, left out of the DP)."""
     f = Path(stage1_dir) / "ptable.json"
     table = read_json(f)
     try:
@@ -107,13 +107,14 @@ def load_ptable(stage1_dir: Path) -> np.ndarray:
         raise StorageError(f"{f}: not a P(r, b) table") from None
     if p.ndim != 2 or p.shape != n.shape:
         raise StorageError(f"{f}: not a P(r, b) table")
-    return np.where(n > 0, p, 0.0)
+    return dp.mask_unmeasured(p, n > 0)
 
 
 def cell_table(libs: dict, k: int, b_max: int, base: np.ndarray | None = None) -> np.ndarray:
     """P(r, b) from the libraries' current estimates: each cell's best w. With
-    `base`, a cell none of whose members has full-scenario evidence keeps base's value."""
-    p = np.zeros((k, b_max))
+    `base`, a cell none of whose members has full-scenario evidence keeps base's value.
+    A cell with no library is NaN: the DP leaves it out."""
+    p = np.full((k, b_max), np.nan)
     for (r, b), lib in libs.items():
         if r <= k and b <= b_max:
             tried = lib.n > 0
@@ -505,10 +506,10 @@ def run_scenario(cfg: RunConfig, table, evaluator: Evaluator, libs_stage1: dict,
     libs = {c: lib.fresh() for c, lib in libs_stage1.items()}
     k_max = min(pc.k, max(r for r, _ in libs))
     b_max = max(b for _, b in libs)
-    p_dp = np.zeros((k_max, b_max))
+    p_dp = np.full((k_max, b_max), np.nan)  # a cell with no library (not measured): left out of the DP
     rows, cols = min(k_max, p_heldout.shape[0]), min(b_max, p_heldout.shape[1])
     p_dp[:rows, :cols] = p_heldout[:rows, :cols]
-    p_dp *= np.array([[float((r, b) in libs) for b in range(1, b_max + 1)] for r in range(1, k_max + 1)])
+    p_dp = dp.mask_unmeasured(p_dp, [[(r, b) in libs for b in range(1, b_max + 1)] for r in range(1, k_max + 1)])
     n_groups_max = reds  # the most groups any allocation can have
     t0 = time.perf_counter()
     state = _load_rounds(out / "rounds.npz", digest, libs)

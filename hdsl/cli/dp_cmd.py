@@ -14,6 +14,8 @@ dynamic program. Prints the best M allocations, distinct as multisets of groups.
 TABLE is a JSON file {"p": [[...], ...]} where p[i][j] is the win rate of j+1
 blues against i+1 reds (with "wins" and "episodes" arrays, the smoothed rates
 (wins+1)/(episodes+2) are used), or a run directory: <dir>/stage1/ptable.json.
+A cell measured over 0 episodes (or null in "p") is left out of the DP, and the
+command says which cells were left out.
 """
 
 EPILOG = """\
@@ -71,6 +73,20 @@ def _groups(a: Any) -> str:
     return a.describe(compact=len(a.groups) > 6)
 
 
+def _left_out(cells: list[tuple[int, int]], p: Any) -> str:
+    """Which unmeasured cells the DP leaves out: all of them when few, else a count and the measured ones."""
+    import numpy as np
+
+    def names(cs):
+        return ", ".join(f"{r}R×{b}B" for r, b in cs)
+
+    head = f"{len(cells)} cell{'s' * (len(cells) != 1)} never measured (0 episodes) left out of the DP"
+    if len(cells) <= 12:
+        return f"{head}: {names(cells)}"
+    measured = [(int(i) + 1, int(j) + 1) for i, j in np.argwhere(~np.isnan(p))]
+    return f"{head}: {names(cells[:12])}, ...; only these were measured: {names(measured[:24])}"
+
+
 def _fmt(value: float) -> str:
     return f"{value:.4f}" if value >= 1e-4 or value == 0 else f"{value:.3e}"
 
@@ -97,6 +113,9 @@ def run(args: argparse.Namespace, ui: Any) -> int:
     use_all = not args.allow_idle
     try:
         p, meta = dp.load_table(args.table)
+        left_out = dp.unmeasured(p, args.k, args.b_max)
+        if left_out and not ui.quiet:
+            ui.error(f"hdslc dp: note: {_left_out(left_out, p)}")
         best = dp.solve(p, args.reds, args.blues, k=args.k, b_max=args.b_max, top=args.top, use_all=use_all)
         curve = None
         if args.curve is not None:
@@ -114,6 +133,7 @@ def run(args: argparse.Namespace, ui: Any) -> int:
             "value": best[0].value,
             "groups": best[0].to_json()["groups"],
             "top": [a.to_json() for a in best],
+            "unmeasured": [list(c) for c in left_out],
         }
         if curve is not None:
             out["curve"] = [
@@ -139,7 +159,7 @@ def run(args: argparse.Namespace, ui: Any) -> int:
         table.add_row(str(rank), _fmt(a.value), _groups(a))
     ui.table(table)
     if len(best) < args.top:
-        ui.info(f"only {len(best)} distinct allocation{'s' if len(best) != 1 else ''} exist")
+        ui.info(f"only {len(best)} distinct allocation{'s exist' if len(best) != 1 else ' exists'}")
     ui.info(f"best value: {_fmt(best[0].value)}  ({_groups(best[0])}, {best[0].blues} defenders)")
 
     if curve is not None:

@@ -31,7 +31,7 @@ def test_json_output_has_exactly_the_documented_shape(capsys, table):
     code, out, err = run_dp(capsys, "--table", table, "--reds", 10, "--blues", 13, "--top", 4, "--json")
     assert code == 0, err
     doc = json.loads(out)
-    assert list(doc) == ["value", "groups", "top"]
+    assert list(doc) == ["value", "groups", "top", "unmeasured"] and doc["unmeasured"] == []
     want = solve(P, 10, 13, top=4)
     assert doc["value"] == pytest.approx(want[0].value)
     assert doc["groups"] == [list(g) for g in want[0].groups]
@@ -43,7 +43,7 @@ def test_json_curve(capsys, table):
     code, out, _ = run_dp(capsys, "--table", table, "--reds", 10, "--blues", 13, "--curve", "1-6", "--json")
     assert code == 0
     doc = json.loads(out)
-    assert list(doc) == ["value", "groups", "top", "curve"]
+    assert list(doc) == ["value", "groups", "top", "unmeasured", "curve"]
     assert [c["blues"] for c in doc["curve"]] == [1, 2, 3, 4, 5, 6]
     assert doc["curve"][0] == {"blues": 1, "value": None, "groups": None}  # 10 reds need 2 groups
     expected = value_curve(P, 10, range(2, 7))
@@ -142,3 +142,27 @@ def test_help_shows_examples(capsys):
     out = capsys.readouterr().out
     assert code == 0
     assert "examples:" in out and "hdslc dp --table" in out
+
+
+def test_unmeasured_cells_are_left_out_and_named(capsys, tmp_path):
+    # A run where only cell (2, 3) was measured: every other cell has 0 episodes. Before, smoothing
+    # scored each (0+1)/(0+2) = 0.5 and the DP used them without a word.
+    (tmp_path / "stage1").mkdir()
+    wins, n = np.zeros((10, 13)), np.zeros((10, 13))
+    wins[1, 2], n[1, 2] = 30, 40
+    (tmp_path / "stage1" / "ptable.json").write_text(json.dumps({"p": np.zeros((10, 13)).tolist(), "wins": wins.tolist(),
+                                                                 "episodes": n.tolist()}))
+    code, _, err = run_dp(capsys, "--table", tmp_path, "--reds", 10, "--blues", 13)
+    assert code == 2
+    assert "129 cells never measured (0 episodes) left out of the DP" in err and "only these were measured: 2R×3B" in err
+    assert "could only be served by cells that were never measured" in err
+    code, out, err = run_dp(capsys, "--table", tmp_path, "--reds", 4, "--blues", 6, "--json")
+    assert code == 0 and json.loads(out)["groups"] == [[2, 3], [2, 3]]
+    assert len(json.loads(out)["unmeasured"]) == 129 and "left out" in err
+
+
+def test_a_binary_table_says_a_json_table_or_a_run_folder_is_expected(capsys, tmp_path):
+    f = tmp_path / "library.npz"
+    np.savez(f, wins=np.zeros(3))
+    code, _, err = run_dp(capsys, "--table", f, "--reds", 2, "--blues", 2)
+    assert code == 2 and "expected a JSON win-rate table" in err and "or a run folder" in err and "UTF-8" not in err

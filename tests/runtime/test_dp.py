@@ -17,6 +17,7 @@ from hypothesis import strategies as st
 
 from hdsl.runtime.dp import (
     Allocation,
+    ArgumentError,
     InfeasibleError,
     TableError,
     check_table,
@@ -26,6 +27,7 @@ from hdsl.runtime.dp import (
     paper_bound,
     smooth,
     solve,
+    unmeasured,
     validate,
     value_curve,
 )
@@ -57,6 +59,8 @@ def brute_force(p, reds, blues, k, b_max, use_all=True) -> dict[tuple, float]:
         for bs in itertools.product(range(1, b_max + 1), repeat=len(parts)):
             if (sum(bs) == blues) if use_all else (sum(bs) <= blues):
                 groups = tuple(sorted(zip(parts, bs), reverse=True))
+                if any(math.isnan(p[r - 1][b - 1]) for r, b in groups):
+                    continue  # a cell never measured: the DP leaves it out
                 out[groups] = math.prod(p[r - 1][b - 1] for r, b in groups)
     return out
 
@@ -138,6 +142,53 @@ def test_zero_cells_still_give_allocations(problem):
     # A cell of exactly 0 is log -inf; those allocations are worthless but exist.
     p, reds, blues, k, b_max, top = problem
     check_against_brute(p, reds, blues, k, b_max, top)
+
+
+NAN = float("nan")
+
+
+@SETTINGS
+@given(problems(values=[NAN, 0.3, 0.7, 1.0]))
+def test_unmeasured_cells_are_left_out(problem):
+    # A NaN cell was never measured: no allocation may use it, and a request only such cells could
+    # serve is infeasible, saying so (before, smoothing scored every one (0+1)/(0+2) = 0.5).
+    p, reds, blues, k, b_max, top = problem
+    if np.isnan(p).all():
+        with pytest.raises(TableError, match="no cell was measured"):
+            solve(p, reds, blues, k=k, b_max=b_max, top=top)
+        return
+    if not brute_force(p, reds, blues, k, b_max):
+        with pytest.raises(InfeasibleError, match="could only be served by cells that were never measured"):
+            solve(p, reds, blues, k=k, b_max=b_max, top=top)
+        return
+    got, _ = check_against_brute(p, reds, blues, k, b_max, top)
+    assert not any(np.isnan(p[r - 1, b - 1]) for a in got for r, b in a.groups)
+
+
+def test_unmeasured_cells_from_counts_and_nulls(tmp_path):
+    wins = np.zeros((3, 4))
+    n = np.zeros((3, 4))
+    wins[1, 2], n[1, 2] = 30, 40  # only 2R×3B measured
+    assert np.isnan(smooth(wins, n)).sum() == 11 and smooth(wins, n)[1, 2] == pytest.approx(31 / 42)
+    f = write(tmp_path / "t.json", {"p": np.where(n > 0, wins / np.maximum(n, 1), 0).tolist(),
+                                    "wins": wins.tolist(), "episodes": n.tolist()})
+    p, meta = load_table(f)
+    assert unmeasured(p) == [(r, b) for r in range(1, 4) for b in range(1, 5) if (r, b) != (2, 3)]
+    assert meta["unmeasured"] == [list(c) for c in unmeasured(p)]
+    assert [a.groups for a in solve(p, 4, 6, top=3)] == [((2, 3), (2, 3))]  # not 0.5 from (0+1)/(0+2)
+    with pytest.raises(InfeasibleError, match=r"10 attackers and exactly 13 defenders could only be served by cells "
+                                              r"that were never measured .*; the measured cells are 2R×3B"):
+        solve(p, 10, 13, k=3)
+    assert value_curve(p, 4, [5, 6]) == [(5, None), (6, solve(p, 4, 6)[0])]
+    with pytest.raises(ArgumentError, match="never measured"):
+        validate(p, [(1, 1)])
+    p2, meta2 = load_table(write(tmp_path / "u.json", {"p": [[None, 0.5], [0.25, None]]}))
+    assert meta2["unmeasured"] == [[1, 1], [2, 2]]
+    assert solve(p2, 1, 2)[0].groups == ((1, 2),) and solve(p2, 2, 1)[0].groups == ((2, 1),)
+    with pytest.raises(InfeasibleError, match="never measured"):
+        solve(p2, 2, 2)  # 2R×2B or two 1R×1B: both unmeasured
+    with pytest.raises(TableError, match="no cell was measured"):
+        load_table(write(tmp_path / "v.json", {"wins": [[0, 0]], "episodes": 0}))
 
 
 @SETTINGS
@@ -429,7 +480,7 @@ def test_load_table_file_and_meta(tmp_path):
     f = write(tmp_path / "t.json", {"p": [[0.5, 0.75], [0.25, 0.5]], "heuristics_hash": "abc"})
     p, meta = load_table(f)
     assert p.dtype == np.float64 and p.tolist() == [[0.5, 0.75], [0.25, 0.5]]
-    assert meta == {"heuristics_hash": "abc", "path": str(f), "smoothed": False}
+    assert meta == {"heuristics_hash": "abc", "path": str(f), "smoothed": False, "unmeasured": []}
 
 
 def test_load_table_smooths_counts(tmp_path):
@@ -492,5 +543,13 @@ def test_load_table_run_directory_without_stage1(tmp_path):
 def test_load_table_not_utf8(tmp_path):
     f = tmp_path / "t.json"
     f.write_bytes(b'{"p": [[0.5\xff]]}')
-    with pytest.raises(TableError, match="not UTF-8"):
+    with pytest.raises(TableError, match="not UTF-8.*expected a JSON win-rate table .* or a run folder"):
+        load_table(f)
+
+
+def test_load_table_of_an_npz_says_what_is_expected(tmp_path):
+    f = tmp_path / "library.npz"
+    np.savez(f, wins=np.zeros(3))
+    with pytest.raises(TableError, match=r"library.npz: a zip or .npz archive .*, not a JSON table; expected a JSON "
+                                         r"win-rate table .* or a run folder \(with stage1/ptable.json\)"):
         load_table(f)

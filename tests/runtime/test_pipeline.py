@@ -175,7 +175,7 @@ def test_share_attribution_takes_the_group_root(libs):
 
 def test_cell_table_feeds_the_dp(libs):
     p = cell_table(libs, k=3, b_max=4)
-    assert p.shape == (3, 4) and p[1, 2] == pytest.approx(0.9) and p[0, 1] == 0.0
+    assert p.shape == (3, 4) and p[1, 2] == pytest.approx(0.9) and np.isnan(p[0, 1])  # no library: left out
     best = dp.solve(p, 3, 4, k=3, b_max=4)[0]
     assert dp.validate(p, best) == pytest.approx(best.value)
 
