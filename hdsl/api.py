@@ -365,17 +365,21 @@ class Rendering:
 def render(team: Chromosome, blue: HeuristicTable, out_dir: PathLike, *, red: HeuristicTable | None = None, seed: int = 0,
            sim: SimConfig | None = None, gif: bool = True, stem: str = "episode") -> Rendering:
     """Record one episode (key(seed)) and draw it into ``out_dir``: the launch and a
-    later moment as PNGs and, with ``gif``, an animation (what ``hdslc sim`` writes)."""
+    later moment as PNGs and, with ``gif``, an animation (what ``hdslc sim`` writes).
+    Raises ``StorageError`` (a ``UserError``) when ``out_dir`` is not a directory."""
     import jax
 
     from hdsl.runtime import render as R
     from hdsl.runtime.sim import Tables
+
+    from hdsl.runtime.storage import check_folder
 
     blue = _table(blue, "heuristic", "blue")
     red = attacker() if red is None else _table(red, "attacker", "red")
     seed = _int_arg("seed", seed, 0)
     sim = _sim(sim)
     _fits(team, blue, red)
+    check_folder(out_dir)  # before the episode is recorded: a file in the way is refused at once
     tr = R.record(jax.random.key(seed), team, Tables(blue, red), sim)
     return Rendering(tr, tuple(R.render_all(tr, Path(out_dir), stem=stem, gif=gif)))
 

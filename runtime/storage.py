@@ -10,10 +10,13 @@ Reading validates: a corrupt or foreign file is a
 
 from __future__ import annotations
 
+import errno
 import io
 import json
 import os
+import stat
 import tempfile
+import threading
 import zipfile
 from pathlib import Path
 from typing import Any, Mapping
@@ -30,14 +33,45 @@ class StorageError(UserError):
     """A run directory or artifact that cannot be used as it is."""
 
 
+_UMASK_LOCK = threading.Lock()
+
+
+def _umask() -> int:
+    """The process's umask (reading it means setting it: done under a lock, and put back at once)."""
+    with _UMASK_LOCK:
+        mask = os.umask(0o022)
+        os.umask(mask)
+    return mask
+
+
+def _not_a_directory(folder: Path) -> Path | None:
+    """The first existing ancestor of `folder` (itself included) that is not a directory, if any."""
+    for p in (folder, *folder.parents):
+        if p.exists() or p.is_symlink():
+            return None if p.is_dir() else p
+    return None
+
+
 def atomic_write_bytes(path, data: bytes) -> None:
     """Write via a temp file in the same directory, fsync, then rename over the
-    target: a reader (or a crash) never sees half a file. Raises OSError."""
-    path = Path(path)
+    target: a reader (or a crash) never sees half a file. A symlink is written
+    through (its target is replaced, the link stays); a file that exists keeps
+    its mode, a new one gets the umask's (0644 under umask 022), folders made on
+    the way too (0755). Raises OSError (NotADirectoryError when a folder on the
+    way is a file)."""
+    path = Path(os.path.realpath(path)) if Path(path).is_symlink() else Path(path)
+    blocker = _not_a_directory(path.parent)
+    if blocker is not None:
+        raise NotADirectoryError(errno.ENOTDIR, f"{blocker} is not a directory", str(blocker))
     path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        mode = stat.S_IMODE(path.stat().st_mode)
+    except FileNotFoundError:
+        mode = 0o666 & ~_umask()
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=str(path.parent))
     try:
         with os.fdopen(fd, "wb") as fh:
+            os.fchmod(fh.fileno(), mode)  # mkstemp makes 0600 whatever the umask
             fh.write(data)
             fh.flush()
             os.fsync(fh.fileno())
@@ -52,6 +86,8 @@ def _write_bytes(path: Path, data: bytes) -> None:
         return
     try:
         atomic_write_bytes(path, data)
+    except NotADirectoryError as exc:
+        raise StorageError(f"{path}: cannot write: {exc.strerror} (earlier results are untouched)") from None
     except OSError as exc:
         raise StorageError(f"{path}: cannot write: {exc.strerror or exc} (earlier results are untouched)") from None
 
@@ -64,12 +100,21 @@ def write_text(path, text: str) -> None:
     _write_bytes(Path(path), text.encode())
 
 
+def check_folder(folder) -> None:
+    """Raise StorageError when `folder`, or a folder above it, exists as something other than a directory."""
+    blocker = _not_a_directory(Path(folder))
+    if blocker is not None:
+        raise StorageError(f"{folder}: cannot write there: {blocker} is not a directory")
+
+
 def read_json(path) -> Any:
     path = Path(path)
     try:
         return json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise StorageError(f"{path}: missing") from None
+    except NotADirectoryError:
+        raise StorageError(f"{path}: cannot read: {_not_a_directory(path.parent)} is not a directory") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise StorageError(f"{path}: cannot read: {exc}") from None
     except json.JSONDecodeError as exc:

@@ -42,6 +42,9 @@ def run(args, ui) -> int:
         raise UsageError("--random needs --blues N (1..1000)")
     from hdsl.cli._run_common import load_tables
     from hdsl.runtime.runconfig import load_run_config
+    from hdsl.runtime.storage import check_folder
+
+    check_folder(args.out)  # a file in the way of --out: refused before anything is compiled
 
     cfg = load_run_config(None, args.config, args.overrides)  # a ConfigError exits 2 (hdsl.cli.exit_status)
     blue, red = load_tables(cfg)
