@@ -182,11 +182,22 @@ def parse_override(item: str) -> tuple[list[str], Any]:
     key = key.strip()
     if not key or any(not part.isidentifier() for part in key.split(".")):
         raise ConfigError(f"--set {item!r}: the key must be dotted names, e.g. ga.population")
+    raw = raw.strip()
     try:
-        value = tomllib.loads(f"v = {raw.strip()}")["v"]
-    except tomllib.TOMLDecodeError:
-        value = raw.strip()  # a bare word: a string
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError as exc:
+        if not _bare_word(raw):
+            reason = str(exc).split(" (at ")[0]
+            raise ConfigError(f"--set {item!r}: the value {raw!r} is not valid TOML ({reason}); write a list as [1, 3], "
+                              f"a string as \"text\"") from None
+        value = raw  # a bare word: a string
     return key.split("."), value
+
+
+def _bare_word(raw: str) -> bool:
+    """A value --set takes as a string without quotes: a word or a path, nothing TOML would parse as a list,
+    a table, a quoted string or a number."""
+    return bool(raw) and not any(c in raw for c in "[]{}\"',=#") and not (raw[0].isdigit() or raw[0] in "+-.")
 
 
 def _apply(data: dict, path: list[str], value, item: str) -> None:

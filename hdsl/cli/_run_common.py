@@ -43,7 +43,9 @@ def load_config(args, ui=None):
     before anything has started JAX, so the evaluation uses every core, turns on the
     persistent compilation cache (runtime/compile_cache.py), and joins a
     multi-process launch when the flags or the launcher's environment ask for one
-    (runtime/distributed.py). Every value is checked before any work starts."""
+    (runtime/distributed.py). Every value is checked before any work starts, and
+    the paths (--heuristics, --config) before JAX is even imported."""
+    check_paths(args)
     from hdsl.runtime import distributed
     from hdsl.runtime.compile_cache import use_compile_cache
     from hdsl.runtime.devices import use_cpu_cores
@@ -60,6 +62,20 @@ def load_config(args, ui=None):
         if ui is not None and not distributed.is_writer():  # one process prints (and writes)
             ui.quiet, ui.json = True, False
     return cfg
+
+
+def check_paths(args) -> None:
+    """Refuse a --heuristics folder or --config file that is not there, at once: the
+    first thing a run command does, before the settings (and JAX) load."""
+    from pathlib import Path
+
+    from hdsl.cli._files import collect
+
+    if getattr(args, "heuristics", None):
+        collect(list(args.heuristics))  # UsageError: no such file or directory, or no .hdsl files in it
+    config = getattr(args, "config", None)
+    if config is not None and not Path(config).is_file():
+        raise UsageError(f"--config {config}: {'is a directory, not a TOML file' if Path(config).is_dir() else 'no such file'}")
 
 
 def _on_lost(args, ui):

@@ -17,6 +17,8 @@ from __future__ import annotations
 import contextlib
 import io
 import math
+import subprocess
+import sys
 import tempfile
 import types
 import typing
@@ -218,3 +220,25 @@ def test_a_bad_config_file_is_refused(no_run, tmp_path, content, words):
         code = main(["evolve", "--config", str(path), "--out", str(out)])
     assert code == 2 and words in err.getvalue() and str(path) in err.getvalue(), err.getvalue()
     assert "Traceback" not in err.getvalue() and not out.exists()
+
+
+@pytest.mark.parametrize("value, reason", [("[1,3", "Unclosed array"), ('"a b', "Unterminated string"), ("4x", "")])
+def test_a_set_value_that_is_not_toml_says_so_and_shows_it(value, reason, tmp_path, capsys):
+    # Before: '[1,3' fell back to the string '[1,3' and the message was "Input should be a valid tuple".
+    code = main(["evolve", "--set", f"stage1.reds={value}", "--out", str(tmp_path / "r")])
+    err = capsys.readouterr().err
+    assert code == 2 and f"the value {value!r} is not valid TOML ({reason}" in err and "valid tuple" not in err
+    assert main(["evolve", "--set", "sim.red_program=sinusoid", "--set", "ga.population=1", "--out", str(tmp_path)]) == 2
+    assert "not valid TOML" not in capsys.readouterr().err  # a bare word is still a string
+
+
+@pytest.mark.parametrize("flags, message", [(["--heuristics", "/nosuch"], "/nosuch: no such file or directory"),
+                                            (["--config", "/nosuch.toml"], "--config /nosuch.toml: no such file")])
+@pytest.mark.parametrize("command", ["run", "evolve"])
+def test_missing_paths_are_refused_before_jax_is_imported(command, flags, message, tmp_path):
+    code = ("import sys\nfrom hdsl.cli import main\n"
+            f"rc = main({[command, *flags, '--out', str(tmp_path / 'r')]!r})\n"
+            "print(rc, 'jax' in sys.modules)\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.stdout.split() == ["2", "False"], done.stdout + done.stderr
+    assert message in done.stderr
