@@ -301,15 +301,25 @@ def evolve(ga_cfg, params: ga.GAParams, base_key, evaluator: Evaluator, ckpt: Pa
 
 
 def run_cell(cfg: RunConfig, table, evaluator: Evaluator, reds: int, blues: int, cell_dir: Path,
-             n_warehouses: int, on_generation: Callable[[int, float, float], None] | None = None) -> dict:
-    """Evolve one cell, resuming from its checkpoint; returns the cell's result dict."""
+             n_warehouses: int, on_generation: Callable[[int, float, float], None] | None = None,
+             on_warning: Callable[[str], None] | None = None) -> dict:
+    """Evolve one cell, resuming from its checkpoint; returns the cell's result dict.
+    A finished cell whose library.npz is missing or corrupt (a truncated copy) is
+    finished again from its GA checkpoint, which gives the same library, with a
+    warning to `on_warning` (default: a Python warning)."""
     digest = cfg.digest("seed", "sim", "ga", "stage1")
     done_file = cell_dir / "result.json"
     if done_file.exists():
         result = read_json(done_file)
-        if isinstance(result, dict) and result.get("config") == digest and result.get("table") == table.hash:
+        if not (isinstance(result, dict) and result.get("config") == digest and result.get("table") == table.hash):
+            raise StorageError(f"{done_file}: made with another config or table")
+        problem = _library_problem(cell_dir / "library.npz")
+        if problem is None:
             return result
-        raise StorageError(f"{done_file}: made with another config or table")
+        if not (cell_dir / "checkpoint.npz").exists():
+            raise StorageError(f"{problem}; its GA checkpoint is gone too: delete the folder {cell_dir} and run again "
+                               "to recompute that cell")
+        (on_warning or _warn)(f"{problem}: recomputing it from the cell's GA checkpoint")
     params = ga_params(cfg, reds, blues, table, n_warehouses)
     base = cell_key(cfg.seed, reds, blues)
     _, _, _, k_reeval, k_table = jax.random.split(base, 5)
@@ -317,6 +327,23 @@ def run_cell(cfg: RunConfig, table, evaluator: Evaluator, reds: int, blues: int,
     state, curve, random_stats = evolve(cfg.ga, params, base, evaluator, cell_dir / "checkpoint.npz", meta_want,
                                         cfg.stage1.reeval_episodes, on_generation)
     return _finish_cell(cfg, table, evaluator, state, reds, blues, cell_dir, curve, random_stats, k_reeval, k_table, meta_want)
+
+
+def _library_problem(path: Path) -> str | None:
+    """What is wrong with a finished cell's library (missing, unreadable), or None when it reads."""
+    if not path.exists():
+        return f"{path}: this cell's library is missing"
+    try:
+        read_arrays(path)
+    except StorageError as exc:
+        return f"{path}: this cell's library is corrupt ({str(exc).split(': ', 1)[-1]})"
+    return None
+
+
+def _warn(message: str) -> None:
+    import warnings
+
+    warnings.warn(message, RuntimeWarning, stacklevel=3)
 
 
 def _finish_cell(cfg, table, evaluator, state, reds, blues, cell_dir, curve, random_stats, k_reeval, k_table, meta_want) -> dict:
@@ -398,7 +425,8 @@ def run_stage1(cfg: RunConfig, table, red_table, run_dir: Path, progress=None, o
                 progress("generation", reds=r, blues=b, generation=g, generations=cfg.ga.generations, best=best, mean=mean)
 
         shaped = replace(evaluator, team=plan.get((r, b), evaluator.team))
-        results[(r, b)] = run_cell(cfg, table, shaped, r, b, cell_dir, len(cfg.sim.warehouses), on_gen)
+        warn = (lambda message: progress("warning", message=message)) if progress else None
+        results[(r, b)] = run_cell(cfg, table, shaped, r, b, cell_dir, len(cfg.sim.warehouses), on_gen, warn)
         if progress:
             progress("cell_done", reds=r, blues=b, result=results[(r, b)])
     ptable = write_ptable(cfg, results, run_dir / "stage1" / "ptable.json")

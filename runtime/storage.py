@@ -130,6 +130,14 @@ def write_arrays(path, arrays: Mapping[str, np.ndarray], meta: Mapping[str, Any]
     _write_bytes(Path(path), buf.getvalue())
 
 
+#: What each .npz of a run directory is, and how to recover from a corrupt one (nothing is deleted for you).
+_ARTIFACTS = {
+    "library.npz": ("cell library", "delete that cell's folder {folder} and run again to recompute the cell"),
+    "checkpoint.npz": ("GA checkpoint", "delete it and run again to restart that cell's GA from generation 0"),
+    "rounds.npz": ("Stage 3/4 checkpoint", "delete it and run again to redo that scenario's rounds"),
+}
+
+
 def read_arrays(path) -> tuple[dict[str, np.ndarray], dict]:
     path = Path(path)
     try:
@@ -138,7 +146,9 @@ def read_arrays(path) -> tuple[dict[str, np.ndarray], dict]:
     except FileNotFoundError:
         raise StorageError(f"{path}: missing") from None
     except (OSError, ValueError, zipfile.BadZipFile, EOFError, KeyError) as exc:
-        raise StorageError(f"{path}: corrupt checkpoint ({type(exc).__name__}: {exc})") from None
+        what, recover = _ARTIFACTS.get(path.name, ("checkpoint", "delete it to recompute it"))
+        raise StorageError(f"{path}: corrupt {what} ({type(exc).__name__}: {exc}); "
+                           f"{recover.format(folder=path.parent)}") from None
     if "__meta__" not in arrays:
         raise StorageError(f"{path}: not an hdsl checkpoint (no metadata)")
     try:

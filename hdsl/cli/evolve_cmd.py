@@ -57,7 +57,11 @@ def _evolve(cfg, blue, red, out, ui, only=None):
     todo = only or cells(cfg)
     total_gens = len(todo) * cfg.ga.generations
     if ui.quiet or ui.json:
-        result = run_stage1(cfg, blue, red, out, only_cells=only)
+        def warn_only(event, **info):
+            if event == "warning":
+                ui.error(f"warning: {info['message']}")
+
+        result = run_stage1(cfg, blue, red, out, progress=warn_only, only_cells=only)
     else:
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
@@ -72,6 +76,8 @@ def _evolve(cfg, blue, red, out, ui, only=None):
                 elif event == "cell_done":
                     done_cells["n"] += 1
                     bar.update(task, completed=done_cells["n"] * cfg.ga.generations)
+                elif event == "warning":
+                    bar.console.print(f"warning: {info['message']}", markup=False, highlight=False)
 
             result = run_stage1(cfg, blue, red, out, progress=progress, only_cells=only)
     try:

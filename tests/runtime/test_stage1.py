@@ -93,12 +93,20 @@ def test_a_corrupt_checkpoint_is_reported_not_deleted(tmp_path, capsys):
     argv = ["evolve", "--out", str(out), *TINY]
     p = subprocess.run([sys.executable, "-m", "hdsl", *argv, "--set", "ga.generations=1", "--cells", "1x1"], capture_output=True, text=True, timeout=900)
     assert p.returncode == 0, p.stderr
+    # A truncated library of a finished cell is finished again from the GA checkpoint, with a warning: the same bytes.
+    lib = cell / "library.npz"
+    good = lib.read_bytes()
+    lib.write_bytes(good[: len(good) // 2])
+    assert main(["evolve", "--out", str(out), *TINY, "--set", "ga.generations=1", "--cells", "1x1"]) == 0
+    err = capsys.readouterr().err
+    assert f"warning: {lib}: this cell's library is corrupt (" in err and "recomputing it from the cell's GA checkpoint" in err
+    assert lib.read_bytes() == good
     ck = cell / "checkpoint.npz"
     (cell / "result.json").unlink()
     ck.write_bytes(b"this is not a checkpoint")
     assert main(["evolve", "--out", str(out), *TINY, "--set", "ga.generations=1", "--cells", "1x1"]) == 2
     err = capsys.readouterr().err
-    assert "corrupt checkpoint" in err and "Traceback" not in err
+    assert "corrupt GA checkpoint" in err and "restart that cell's GA" in err and "Traceback" not in err
     assert ck.read_bytes() == b"this is not a checkpoint"
 
 

@@ -96,3 +96,12 @@ def test_fmt_write_keeps_the_mode_and_writes_through_a_symlink(tmp_path, umask02
 
     write_atomic(new, "x\n")
     assert mode(new) == 0o644 and mode(new.parent) == 0o755
+
+
+def test_a_truncated_library_is_called_a_cell_library_with_the_way_to_recover(tmp_path):
+    lib = tmp_path / "stage1" / "cell_r2b3" / "library.npz"
+    storage.write_arrays(lib, {"w": np.zeros(50)}, {"kind": "library"})
+    lib.write_bytes(lib.read_bytes()[:100])
+    with pytest.raises(storage.StorageError, match=f"{lib}: corrupt cell library .*; delete that cell's folder "
+                                                   f"{lib.parent} and run again to recompute the cell"):
+        storage.read_arrays(lib)
