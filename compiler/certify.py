@@ -76,15 +76,20 @@ def _sub_jaxprs(v):
 
 @dataclass
 class Certificate:
+    """What one program (or the dispatch) lowers to: ``counts`` of each JAX primitive
+    in its jaxpr; ``ok`` when none of them branches (``forbidden`` lists any that do)."""
+
     name: str
     counts: Counter = field(default_factory=Counter)
 
     @property
     def forbidden(self) -> dict[str, int]:
+        """The branching primitives found, with their counts (empty when ``ok``)."""
         return {k: v for k, v in self.counts.items() if k in FORBIDDEN}
 
     @property
     def ok(self) -> bool:
+        """True when the program is branch-free."""
         return not self.forbidden
 
     @property

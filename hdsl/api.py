@@ -27,6 +27,7 @@ The pieces, in the order of a study::
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, Iterable, Mapping, Sequence
@@ -64,6 +65,12 @@ class Library:
     ``DiagnosticError``."""
 
     front: FrontEnd
+
+    def __repr__(self) -> str:
+        errors = sum(d.severity == "error" for d in self.diagnostics)
+        names = ", ".join(self.names[:6]) + (f", ... ({len(self.names)} in all)" if len(self.names) > 6 else "")
+        return (f"Library({len(self.sources)} file{'s' * (len(self.sources) != 1)}, programs [{names}], "
+                f"{errors} error{'s' * (errors != 1)})")
 
     @property
     def programs(self) -> tuple[CheckedProgram, ...]:
@@ -123,14 +130,28 @@ def _inputs(paths: PathLike | Iterable[PathLike], builtin: bool) -> list[str]:
     for p in paths:
         path = Path(p)
         out += sorted(str(x) for x in path.rglob("*.hdsl")) if path.is_dir() else [str(path)]
+    return unique_paths(out)
+
+
+def unique_paths(paths: Iterable[str]) -> list[str]:
+    """`paths` in order, each file once: two spellings of one file (a relative and an
+    absolute path, a symlink) are one load, the first spelling kept."""
+    seen: set[str] = set()
+    out = []
+    for p in paths:
+        key = os.path.realpath(p)
+        if key not in seen:
+            seen.add(key)
+            out.append(p)
     return out
 
 
 def load(paths: PathLike | Iterable[PathLike] = (), *, sources: Sequence[tuple[str, str]] = (), builtin: bool = False) -> Library:
     """Read, parse and check ``.hdsl`` files (a directory means every ``.hdsl`` under
     it) and/or ``(path, text)`` pairs; ``builtin=True`` puts the shipped library
-    first. Program names must be unique across all of them. Never raises for bad
-    input: look at ``Library.diagnostics``."""
+    first. A file named twice (by ``builtin=True`` and a folder, or by two spellings
+    of its path) is read once. Program names must be unique across all of them.
+    Never raises for bad input: look at ``Library.diagnostics``."""
     from hdsl.dsl.frontend import check_paths
 
     return Library(check_paths(_inputs(paths, builtin), sources))
@@ -147,7 +168,7 @@ def compile(paths: PathLike | Iterable[PathLike] = (), *, sources: Sequence[tupl
             kind: str = "heuristic") -> HeuristicTable:  # noqa: A001 - the API's verb
     """Check and compile programs of one kind (``"heuristic"`` or ``"attacker"``) into
     a ``HeuristicTable``, the object the simulator runs. ``builtin=True`` puts the
-    shipped library first; with no input at all, the shipped library (or, for
+    shipped library first (a file named twice is read once); with no input at all, the shipped library (or, for
     ``kind="attacker"``, the default attacker). Raises ``DiagnosticError`` (a
     ``UserError``) with every diagnostic; a ``UserError`` for a ``kind`` that is
     neither, or no program of that kind."""
@@ -307,9 +328,10 @@ def _int_arg(name: str, value: Any, lo: int) -> int:
 
 @dataclass(frozen=True)
 class Simulation:
-    """The results of one team over ``episodes`` episodes. ``outcomes.cause`` holds
-    ``hdsl.Cause`` values (an ``IntEnum``: ``REDS_DESTROYED`` 1, ``TARGET_HIT`` 2,
-    ``BLUES_DESTROYED`` 3, ``TIMEOUT`` 4); ``causes`` names them."""
+    """The results of one team over ``episodes`` episodes. ``outcomes.cause`` is an
+    int array of ``hdsl.Cause`` values (an ``IntEnum``: ``REDS_DESTROYED`` 1,
+    ``TARGET_HIT`` 2, ``BLUES_DESTROYED`` 3, ``TIMEOUT`` 4; ``hdsl.Cause(int(c))``
+    names one); ``causes`` counts them by name."""
 
     win_rate: float
     wins: int
@@ -356,10 +378,15 @@ def simulate(team: Chromosome, blue: HeuristicTable, *, red: HeuristicTable | No
 
 @dataclass(frozen=True)
 class Rendering:
-    """One recorded episode and the pictures drawn from it."""
+    """One recorded episode and the pictures drawn from it. ``trace.cause`` is an
+    ``hdsl.Cause`` (``trace.cause.name``, e.g. ``"TARGET_HIT"``); ``trace.win``,
+    ``trace.end_step``, ``trace.reds_destroyed`` and ``trace.blues_lost`` say the rest."""
 
     trace: Trace
     paths: tuple[Path, ...]
+
+    def __repr__(self) -> str:
+        return f"Rendering({self.trace!r}, paths={[str(p) for p in self.paths]})"
 
 
 def render(team: Chromosome, blue: HeuristicTable, out_dir: PathLike, *, red: HeuristicTable | None = None, seed: int = 0,
@@ -556,10 +583,33 @@ def generate(base_url: str, model: str, out_dir: PathLike, *, api_key: str | Non
     return _generate(client, ing, prompt(task, n), n=n, max_repairs=max_repairs, source=f"{base_url} conversation")
 
 
+# The classes and exceptions the docstrings name, from the modules that define them;
+# imported on first use (``hdsl.TeamError``), so ``import hdsl`` stays cheap.
+_LAZY = {
+    "HeuristicTable": "hdsl.compiler.table", "Chromosome": "hdsl.runtime.chromosome", "SimConfig": "hdsl.runtime.config",
+    "Cause": "hdsl.runtime.sim", "Allocation": "hdsl.runtime.dp", "TeamView": "hdsl.compiler.prelude",
+    "Certificate": "hdsl.compiler.certify",
+    "DiagnosticError": "hdsl.dsl.diagnostics", "TeamError": "hdsl.runtime.teams", "ConfigError": "hdsl.runtime.config",
+    "TableError": "hdsl.runtime.dp", "InfeasibleError": "hdsl.runtime.dp", "ArgumentError": "hdsl.runtime.dp",
+    "StorageError": "hdsl.runtime.storage", "DistributedError": "hdsl.runtime.distributed",
+}
+
+
+def __getattr__(name: str) -> Any:
+    """``hdsl.api.TeamError`` and the other names of ``_LAZY``: imported when first asked for."""
+    if name in _LAZY:
+        import importlib
+
+        obj = getattr(importlib.import_module(_LAZY[name]), name)
+        globals()[name] = obj
+        return obj
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
 # In the order of a study (docs/api.md follows it).
 __all__ = [
     "load", "check", "compile", "attacker", "source", "certify", "example_view", "reference_act",
     "config", "use_cpu_cores", "use_compile_cache", "launch", "leave", "team", "simulate", "render", "evolve", "allocate", "load_ptable", "run",
     "prompt", "ingest", "generate",
-    "Library", "Simulation", "Rendering", "HdslError", "UserError", "InternalError",
+    "Library", "Simulation", "Rendering", "HdslError", "UserError", "InternalError", *_LAZY,
 ]

@@ -17,20 +17,23 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from hdsl.runtime.sim import Cause
 from hdsl.runtime.storage import _write_bytes
 
 BLUE, RED, MUTED, TARGET = "#1f5fbf", "#c8282d", "#b8b8b8", "#2b2b2b"
 
 
-@dataclass
+@dataclass(repr=False)
 class Trace:
+    """One recorded episode: every agent's position and life at every step, and how it ended."""
+
     blue_pos: np.ndarray  # (T+1, N, 2)
     blue_alive: np.ndarray  # (T+1, N)
     red_pos: np.ndarray  # (T+1, R, 2)
     red_alive: np.ndarray  # (T+1, R)
     target_alive: np.ndarray  # (T+1,)
     end_step: int
-    cause: int
+    cause: Cause  # an IntEnum (compares equal to its int): REDS_DESTROYED, TARGET_HIT, BLUES_DESTROYED, TIMEOUT
     reds_destroyed: int
     blues_lost: int
     win: bool
@@ -40,6 +43,11 @@ class Trace:
     target: tuple[float, float]
     target_radius: float
     warehouses: np.ndarray
+
+    def __repr__(self) -> str:
+        return (f"Trace({self.blue_pos.shape[1]} blues vs {self.red_pos.shape[1]} reds, {'win' if self.win else 'loss'}: "
+                f"{self.cause.name} at step {self.end_step} ({self.end_step * self.dt:.1f} s), "
+                f"{self.reds_destroyed} reds destroyed, {self.blues_lost} blues lost)")
 
 
 def record(key, chromosome, tables, config) -> Trace:
@@ -61,7 +69,7 @@ def record(key, chromosome, tables, config) -> Trace:
     hist, out, squad, group = run(key, chromosome)
     hist = [np.asarray(h) for h in hist]
     end = int(out.steps)
-    return Trace(hist[0], hist[1], hist[2], hist[3], hist[4], end, int(out.cause), int(out.reds_destroyed), int(out.blues_lost),
+    return Trace(hist[0], hist[1], hist[2], hist[3], hist[4], end, Cause(int(out.cause)), int(out.reds_destroyed), int(out.blues_lost),
                  bool(out.win), float(config.dt),
                  np.asarray(squad), np.asarray(group), tuple(config.target), float(config.target_radius),
                  np.asarray(config.warehouses))

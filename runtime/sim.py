@@ -67,7 +67,10 @@ _TWO_PI = 2.0 * math.pi
 
 
 class Cause(enum.IntEnum):
-    """Why an episode ended (priority when several hold at once: 2 > 1 > 3 > 4)."""
+    """Why an episode ended: ``REDS_DESTROYED`` (1, blue wins), ``TARGET_HIT`` (2),
+    ``BLUES_DESTROYED`` (3), ``TIMEOUT`` (4); ``RUNNING`` (0) until then. When several
+    hold at once the priority is 2 > 1 > 3 > 4. An ``IntEnum``: ``Cause(int(x))``
+    names an outcome's ``cause``, and a member equals its int."""
 
     RUNNING = 0
     REDS_DESTROYED = 1  # every red is dead and the target stands: blue wins

@@ -31,7 +31,9 @@ def collect(paths, builtin: bool = False, attackers: bool = False) -> list[str]:
             raise UsageError(f"{p}: no such file or directory")
     if not out:
         raise UsageError("no input files (give FILES, or --builtin for the shipped library)")
-    return out
+    from hdsl.api import unique_paths
+
+    return unique_paths(out)  # a file named twice (--builtin and its folder) is read once
 
 
 def write_atomic(path: str | Path, text: str) -> None:
