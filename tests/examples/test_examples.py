@@ -37,3 +37,12 @@ def test_example_runs(script, tmp_path):
     assert p.stdout.strip(), "an example says what it did"
     assert "Traceback" not in p.stderr
     assert {x.name for x in tmp_path.iterdir()} <= {"out"}, "wrote outside the directory it was given"
+    for phrase in SAYS.get(script.stem, ()):
+        assert phrase in p.stdout, f"{script.name} no longer says {phrase!r}"
+
+
+#: What an example must say so its numbers are not misread.
+SAYS = {
+    # P(2, 3) is the held-out rate smoothed, not a second measurement; a generation's best is on its own episodes
+    "04_ga_one_cell": ["smoothed as", "(on this generation's own"],
+}
