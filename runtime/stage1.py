@@ -35,7 +35,7 @@ import numpy as np
 from hdsl.runtime import ga
 from hdsl.runtime.chromosome import FIELDS, Chromosome, take
 from hdsl.runtime.runconfig import RunConfig
-from hdsl.runtime.storage import StorageError, read_arrays, read_json, write_arrays, write_json
+from hdsl.runtime.storage import StorageError, check_folder, read_arrays, read_json, write_arrays, write_json
 
 # ---------------------------------------------------------------- statistics
 
@@ -308,6 +308,7 @@ def run_cell(cfg: RunConfig, table, evaluator: Evaluator, reds: int, blues: int,
     finished again from its GA checkpoint, which gives the same library, with a
     warning to `on_warning` (default: a Python warning)."""
     digest = cfg.digest("seed", "sim", "ga", "stage1")
+    check_folder(cell_dir)  # a file where the cell's folder should be: refused before the GA runs
     done_file = cell_dir / "result.json"
     if done_file.exists():
         result = read_json(done_file)

@@ -105,3 +105,15 @@ def test_a_truncated_library_is_called_a_cell_library_with_the_way_to_recover(tm
     with pytest.raises(storage.StorageError, match=f"{lib}: corrupt cell library .*; delete that cell's folder "
                                                    f"{lib.parent} and run again to recompute the cell"):
         storage.read_arrays(lib)
+
+
+def test_a_cell_folder_replaced_by_a_file_is_refused_before_the_ga_runs(tmp_path):
+    import hdsl
+    from hdsl.runtime.stage1 import run_cell
+
+    cell = tmp_path / "run" / "stage1" / "cell_r1b1"
+    cell.parent.mkdir(parents=True)
+    cell.write_text("a file, not the cell's folder")
+    # no evaluator and no table: the check comes before either is used
+    with pytest.raises(storage.StorageError, match=f"{cell}: cannot write there: {cell} is not a directory"):
+        run_cell(hdsl.config("quick"), None, None, 1, 1, cell, 3)
