@@ -461,7 +461,9 @@ def evolve(cfg: RunConfig, out: PathLike, *, blue: HeuristicTable | None = None,
     """Stage 1 (what ``hdslc evolve`` runs): the GA on every (reds, blues) cell of
     ``cfg.stage1`` (or only ``cells``), resumable in the run directory ``out``.
     Returns ``{"results": {(r, b): ...}, "ptable": {"p": ...}, "summary": ...}``;
-    ``progress(event, **info)`` sees "cell", "generation" and "cell_done" events.
+    ``progress(event, **info)`` sees "cell", "generation" and "cell_done" events, and
+    "warning" (``message``; without ``progress``, a Python warning) when a finished
+    cell's missing or corrupt library is recomputed from its GA checkpoint.
     ``blue`` defaults to the shipped library, ``red`` to the configured attacker."""
     from hdsl.runtime.stage1 import run_stage1
 
