@@ -142,7 +142,7 @@ def difficulty_curve(blue, red, config: SimConfig | None = None, *, reds: Sequen
         pop = jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *parts) if len(parts) > 1 else parts[0]
         out = _evaluate(jax.random.fold_in(jax.random.key(seed), r), pop, episodes, Tables(blue, red), config)
         start = 0
-        for j, (q, b) in enumerate(zip(ratios, sizes)):
+        for q, b in zip(ratios, sizes):
             sl = slice(start, start + population)
             hs = slice(start + population, start + population + h)
             start += population + h
