@@ -156,6 +156,13 @@ class SimConfig(BaseModel):
         description="Reds launch at a distance from the target drawn from U[lo, hi] "
         "(the paper's [0.75, 0.95]), at a uniform random bearing, heading at the target.",
     )
+    red_ring_reds: int | None = Field(
+        None, ge=1,
+        description="None: every swarm launches on the red_spawn_radius ring. A number N: up to N reds "
+        "launch on it; a larger swarm of R reds launches on a ring whose radii are sqrt(R / N) times "
+        "larger, so the reds' density at launch never exceeds that of N reds on the paper's ring "
+        "(R counts the reds present, so a padded team of N or fewer is on the paper's ring).",
+    )
     red_program: str | None = Field(
         None,
         description="The attacker program every red runs: its name in the red HeuristicTable "

@@ -114,18 +114,27 @@ def _evaluate(key, population, episodes: int, tables: Tables, config: SimConfig)
 
 def difficulty_curve(blue, red, config: SimConfig | None = None, *, reds: Sequence[int] = DEFAULT_REDS,
                      ratios: Sequence[float] = DEFAULT_RATIOS, population: int = 48, episodes: int = 48,
-                     seed: int = 0, resamples: int = 400, progress=None) -> list[Row]:
+                     seed: int = 0, resamples: int = 400, programs: Sequence[str] | None = None,
+                     progress=None) -> list[Row]:
     """The curve's rows, R-major then ratio then policy (random first, then the
     table's programs in table order). `blue`, `red`: compiled defender and
     attacker tables. Every team of a cell faces the same `episodes` episodes;
     the random population's top-10% and best are chosen on the first half and
-    reported on the second. progress(reds=, done=, total=) after each R."""
+    reported on the second. programs: the homogeneous teams to measure, by name
+    (default: every program). progress(reds=, done=, total=) after each R."""
     config = SimConfig() if config is None else config
     if episodes < 2:
         raise ValueError("episodes must be >= 2 (half to choose the random population's best, half to report it)")
     if population < 1:
         raise ValueError("population must be >= 1")
-    names = list(blue.names)
+    if programs is None:
+        chosen_ids = list(range(len(blue.names)))
+    else:
+        unknown = [p for p in programs if p not in blue.names]
+        if unknown:
+            raise ValueError(f"programs: no program {unknown[0]!r} in the table (it has {', '.join(blue.names)})")
+        chosen_ids = [list(blue.names).index(p) for p in programs]
+    names = [blue.names[k] for k in chosen_ids]
     h = len(names)
     half = episodes // 2
     rng = np.random.default_rng(seed)
@@ -137,8 +146,9 @@ def difficulty_curve(blue, red, config: SimConfig | None = None, *, reds: Sequen
         for j, b in enumerate(sizes):
             key = jax.random.fold_in(jax.random.key(seed), 1000 * r + j)
             rand = random_population(key, population, b, r, h, blue.n_int, blue.n_float, config.n_warehouses)
-            homo = stack([homogeneous_team(blue, k, b, r, config.n_warehouses) for k in range(h)])
-            parts += [_pad(rand, width), _pad(homo, width)]
+            parts.append(_pad(rand, width))
+            if h:
+                parts.append(_pad(stack([homogeneous_team(blue, k, b, r, config.n_warehouses) for k in chosen_ids]), width))
         pop = jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *parts) if len(parts) > 1 else parts[0]
         out = _evaluate(jax.random.fold_in(jax.random.key(seed), r), pop, episodes, Tables(blue, red), config)
         start = 0

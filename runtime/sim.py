@@ -314,6 +314,9 @@ def reset(key: jax.Array, chromosome: Chromosome, tables: Tables, config: SimCon
     lo, hi = config.red_spawn_radius
     bearing = _TWO_PI * u[:, 0]
     radius = lo + (hi - lo) * u[:, 1]
+    if config.red_ring_reds is not None:  # a ring that widens with the swarm: bounded density at launch
+        present = jnp.sum(jnp.maximum(chromosome.group_sizes, 0)).astype(jnp.float32)
+        radius = radius * jnp.sqrt(jnp.maximum(present / jnp.float32(config.red_ring_reds), 1.0))
     red_pos = target + radius[:, None] * jnp.stack([jnp.cos(bearing), jnp.sin(bearing)], axis=-1)
     red_heading = _wrap(bearing + math.pi)
     red_speed = config.red_min_speed + (config.red_max_speed - config.red_min_speed) * u[:, 2]
