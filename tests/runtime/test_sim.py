@@ -169,6 +169,30 @@ class TestAllocation:
         assert np.asarray(view.squad_size).tolist() == [1, 2, 2, 1]
 
 
+class TestWideningRing:
+    """red_ring_reds = N: up to N reds present launch on the paper's ring; R > N on one sqrt(R / N) times wider."""
+
+    def radii(self, tables, config, n_reds, present):
+        ch = make_chromosome(np.zeros(2), np.arange(2), np.zeros((2, 1)), np.zeros((2, 1)), n_reds=n_reds,
+                             group_sizes=[present])  # reds beyond sum(group_sizes) are absent (padding)
+        s = _reset(KEY, ch, tables, config)
+        rel = np.asarray(s.red.pos) - np.asarray(config.target)
+        return np.hypot(rel[:, 0], rel[:, 1])[np.asarray(s.red.alive)]
+
+    def test_beyond_n_the_ring_widens(self, tables, config):
+        cfg = config.model_copy(update={"red_ring_reds": 10})
+        lo, hi = cfg.red_spawn_radius
+        r = self.radii(tables, cfg, 40, 40)
+        assert np.all(r >= 2 * lo - 1e-5) and np.all(r <= 2 * hi + 1e-5)  # sqrt(40 / 10) = 2
+        assert np.allclose(r, 2 * self.radii(tables, config, 40, 40), atol=1e-5)  # the same draws, scaled
+
+    def test_padded_reds_do_not_widen_it(self, tables, config):
+        cfg = config.model_copy(update={"red_ring_reds": 10})
+        lo, hi = cfg.red_spawn_radius
+        r = self.radii(tables, cfg, 40, 10)  # 10 present in a 40-red shape
+        assert len(r) == 10 and np.all(r >= lo - 1e-6) and np.all(r <= hi + 1e-6)
+
+
 class TestChromosome:
     def test_random_population(self):
         pop = random_population(KEY, 16, n_blues=3, n_reds=2, n_heuristics=4, n_int=2, n_float=1, n_warehouses=5)
