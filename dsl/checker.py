@@ -77,6 +77,9 @@ class _Checker(A.Visitor):
             self.scope[name] = (t, _BIND_CONST)
         self.site = 0
         self.it_stack: list[T] = []
+        # > 0 while checking the arguments of a call that is not a builtin: which of them are
+        # per-element cannot be told, so `it` there is not a second error (the call's is the one)
+        self.unknown_call = 0
         self.in_draw = False
         for decl in prog.decls:
             if isinstance(decl, A.Param):
@@ -221,6 +224,8 @@ class _Checker(A.Visitor):
 
     def name(self, e: A.Name) -> T:
         if e.id == "it":
+            if not self.it_stack and self.unknown_call:
+                return T.ERROR
             if not self.it_stack:
                 self.error(e.span, "'it' is only defined inside a per-element argument, e.g. argmin(reds, dist(it.pos, target))", "name-defined")
                 return T.ERROR
@@ -278,8 +283,10 @@ class _Checker(A.Visitor):
     def call(self, e: A.Call) -> T:
         op = OPS.get(e.func)
         if op is None:
+            self.unknown_call += 1
             for a in e.args:
                 self.expr(a)
+            self.unknown_call -= 1
             if e.func in self.scope:
                 self.error(e.func_span, f"'{e.func}' is a value, not a function", "call")
                 return T.ERROR

@@ -49,6 +49,16 @@ def test_check_reports_every_error_with_location(files, capsys):
     assert "Traceback" not in err
 
 
+def test_a_misspelt_set_builtin_is_one_error(tmp_path, capsys):
+    # its per-element argument's `it` is not reported a second time: one mistake, one error
+    f = tmp_path / "typo.hdsl"
+    f.write_text("heuristic typo {\n    let q = argmn(reds, dist(it.pos, self.pos))\n    seek q.pos\n}\n")
+    assert main(["check", str(f)]) == 1
+    err = capsys.readouterr().err
+    assert f"{f}:2:13: error: unknown builtin 'argmn'  [unknown-builtin]" in err and "did you mean 'argmin'?" in err
+    assert "'it' is only defined" not in err and "Found 1 error in 1 file" in err
+
+
 def test_check_json(files, capsys):
     assert main(["check", "--json", str(files / "bad.hdsl")]) == 1
     data = json.loads(capsys.readouterr().out)
