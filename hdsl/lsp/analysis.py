@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 from hdsl.dsl.diagnostics import Diagnostic, Span
 from hdsl.dsl.ops import OPS
 from hdsl.dsl.parser import MAX_SOURCE_BYTES, _KEYWORDS
-from hdsl.dsl.types import AGENT_FIELDS, CONSTANTS, OBSERVATIONS, SELF_FIELDS, VEC2_FIELDS, T, fields_of
+from hdsl.dsl.types import AGENT_FIELDS, CONSTANTS, OBSERVATIONS, SELF_FIELDS, VEC2_FIELDS, Each, T, fields_of
 
 # ---------------------------------------------------------------- diagnostics
 
@@ -304,6 +304,41 @@ class Index:
                 out.append(t)
         return out
 
+    def in_each_argument(self, line: int, col: int) -> bool:
+        """Is (line, col) inside a per-element argument of a set builtin (where `it` is bound)?
+        Walks back over the tokens before it, in its statement, to each unclosed '(' in turn."""
+        prog = self.program_at(line, col)
+        if prog is None:
+            return False
+        lo, hi = prog.first, prog.last + 1
+        while lo < hi:  # the first token at or after (line, col)
+            mid = (lo + hi) // 2
+            t = self.toks[mid]
+            if (t.line, t.col) < (line, col):
+                lo = mid + 1
+            else:
+                hi = mid
+        depth, arg = 0, 0
+        for i in range(lo - 1, prog.first - 1, -1):
+            t = self.toks[i]
+            if t.kind == "comment":
+                continue
+            if t.text in ("{", "}") or (t.kind == "keyword" and t.text in STMT_KEYWORDS):
+                return False  # the start of the statement: no call left open
+            if t.text == ")":
+                depth += 1
+            elif t.text == "(" and depth:
+                depth -= 1
+            elif t.text == "(":
+                j = self._code(i, -1)
+                op = OPS.get(self.toks[j].text) if j is not None else None
+                if op is not None and any(arg < len(s.args) and isinstance(s.args[arg], Each) for s in op.sigs):
+                    return True
+                arg = 0  # this call's argument is not per-element: look at the call around it
+            elif t.text == "," and not depth:
+                arg += 1
+        return False
+
     def program_range(self, prog: Program) -> tuple[tuple[int, int], tuple[int, int]]:
         a, b = self.toks[prog.first], self.toks[prog.last]
         return (a.line, a.col), (b.line, b.end)
@@ -520,15 +555,17 @@ class Analysis:
         if prog is None or (ix.toks and self._before_program(prog, line, col)):
             return [_item(w, "keyword", "program", KEYWORD_DOCS[w]) for w in PROGRAM_KINDS]
         items = []
-        for w in sorted(_KEYWORDS - set(PROGRAM_KINDS)):
+        for w in sorted(_KEYWORDS - set(PROGRAM_KINDS) - set(OPS)):
             items.append(_item(w, "keyword", "keyword", KEYWORD_DOCS.get(w, "")))
-        for name, op in OPS.items():
-            items.append(_item(name, "function", op.signature_text().split(" | ")[0], builtin_markdown(name)))
+        for name, op in OPS.items():  # `float` is a keyword and a builtin: one item, the builtin's, says both
+            doc = builtin_markdown(name) + (f"\n\n(keyword) {KEYWORD_DOCS[name]}" if name in _KEYWORDS else "")
+            items.append(_item(name, "function", op.signature_text().split(" | ")[0], doc))
         for name, (t, _attr, doc) in OBSERVATIONS[prog.kind].items():
             items.append(_item(name, "variable", f"observation: {t}", doc))
         for name, (t, _v, doc) in CONSTANTS.items():
             items.append(_item(name, "constant", f"constant: {t}", doc))
-        items.append(_item("it", "variable", "element: agent", "the member of the set, inside a per-element argument"))
+        if ix.in_each_argument(line, col):
+            items.append(_item("it", "variable", "element: agent", "the member of the set, inside a per-element argument"))
         here = (line, col)
         for d in prog.decls:
             if (d.keyword.line, d.keyword.col) >= here or here <= (d.last.line, d.last.end):

@@ -85,6 +85,36 @@ def test_field_completion_follows_types():
     assert set(labels(Analysis(text, an.types), text, "unknown_thing.")) == set(SELF_FIELDS) | set(VEC2_FIELDS)
 
 
+def test_completion_offers_each_name_once():
+    an = analysed(TWO)
+    here = labels(an, TWO, "seek q.pos", len("seek "))
+    assert len(here) == len(set(here)), sorted(n for n in set(here) if here.count(n) > 1)
+    (item,) = [i for i in an.complete(*at(TWO, "seek q.pos", len("seek "))) if i["label"] == "float"]
+    assert item["kind"] == "function" and "float(x: float) -> float" in item["doc"] and "(keyword)" in item["doc"]
+
+
+@pytest.mark.parametrize("line, want", [
+    ("    seek |", False),
+    ("    let a = argmin(reds, |", True),
+    ("    let a = argmin(reds, dist(|", True),
+    ("    let a = argmin(reds, dist(it.pos, |", True),
+    ("    let a = argmin(|", False),  # the set, not the per-element key
+    ("    let a = rank(reds, |", False),  # k
+    ("    let a = rank(reds, 2, |", True),
+    ("    let a = nearest(reds, |", False),
+    ("    let a = argmin(reds, dist(it.pos, self.pos)) + |", False),  # after the call
+    ("    let a = sum(filter(reds, it.alive), |", True),
+    ("    let a = sum(filter(reds, |", True),
+    ("    let a = sum(filter(|", False),
+    ("    let a = any(reds, # it\n        |", True),  # across lines and comments
+])
+def test_it_is_offered_only_in_a_per_element_argument(line, want):
+    text = "heuristic h {\n" + line.replace("|", "") + "\n    seek target\n}\n"
+    row = 1 + line[: line.index("|")].count("\n")
+    col = len(line[: line.index("|")].split("\n")[-1])
+    assert ("it" in [i["label"] for i in Analysis(text).complete(row, col)]) is want
+
+
 def test_name_completion_by_place():
     an = analysed(TWO)
     here = labels(an, TWO, "seek q.pos", len("seek "))

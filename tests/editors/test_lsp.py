@@ -249,6 +249,7 @@ def test_complete_names_in_scope(good):
     for name in ("nearest", "intercept", "allocated", "reds", "self", "lead", "quarry", "eta", "if", "pi"):
         assert name in labels, name
     assert "blues" not in labels  # an attacker's observation
+    assert "it" not in labels and len(labels) == len(set(labels))  # not in a per-element argument; `float` once
     # at the first let, later lets are not in scope yet
     line, col = position_of(GOOD, "nearest(allocated")
     labels = completion_labels(lsp, uri, line, col)
