@@ -11,6 +11,11 @@
   the tests never read or fill the user's ``~/.cache/hdsl``, and every session
   starts cold. In the test process itself only programs of 0.5 s or more
   are written (it compiles thousands of small ones once each).
+- ``ci_tool(what, found, install)`` (a fixture) for a test that needs
+  something outside Python that `.ci/run` installs (node and the TextMate
+  test's npm packages, Chromium, Neovim): when it is missing the test is
+  skipped, saying what to install, except under ``CI=true`` (which `.ci/run`
+  sets), where it fails: CI must not pass by skipping what it set up.
 """
 
 from __future__ import annotations
@@ -68,3 +73,23 @@ def pytest_collection_modifyitems(config, items):
 @pytest.fixture(scope="session")
 def update_golden(request) -> bool:
     return bool(request.config.getoption("--update-golden"))
+
+
+def under_ci() -> bool:
+    return os.environ.get("CI", "").strip().lower() in ("true", "1")
+
+
+def require_ci_tool(what: str, found: bool, install: str) -> None:
+    """Skip (outside CI) or fail (under CI=true) when `what`, which .ci/run installs, is not here."""
+    if found:
+        return
+    msg = f"not installed: {what} (install with: {install}; .ci/run does)"
+    if under_ci():
+        pytest.fail(f"CI=true, and {msg}", pytrace=False)
+    pytest.skip(msg)
+
+
+@pytest.fixture(scope="session")
+def ci_tool():
+    """``ci_tool(what, found, install)``: see require_ci_tool (and this module's docstring)."""
+    return require_ci_tool

@@ -56,15 +56,14 @@ def test_the_report_holds_every_figure(full_run):
     assert len(summary["paper"]) == 8
 
 
-def test_the_report_renders_in_a_real_browser(full_run, tmp_path):
+def test_the_report_renders_in_a_real_browser(full_run, tmp_path, ci_tool):
     """index.html in headless Chromium: the page and its figures load, plain numbers, a caption under every figure."""
     import shutil
 
     import matplotlib.image
 
     chromium = shutil.which("chromium") or shutil.which("chromium-browser")
-    if chromium is None:
-        pytest.skip("chromium is not installed (.ci/run installs it)")
+    ci_tool("chromium", chromium is not None, "apt-get install chromium")
     page = (full_run / "index.html").as_uri()
     flags = [chromium, "--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars", "--window-size=1280,3000"]
     dom = subprocess.run([*flags, "--dump-dom", page], capture_output=True, text=True, timeout=180).stdout

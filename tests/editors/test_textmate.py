@@ -4,7 +4,9 @@ the op table's word lists (and cannot drift), and VS Code's own tokeniser
 field, number and comment of the shipped heuristics its scope.
 
 The node packages are pinned in tests/editors/node/package-lock.json; CI installs
-them (`npm ci --prefix tests/editors/node`, in .ci/run)."""
+them (`npm ci --prefix tests/editors/node`, in .ci/run). Without node or them the
+tests that run the tokeniser are skipped, and under CI=true they fail (ci_tool,
+tests/conftest.py)."""
 
 from __future__ import annotations
 
@@ -118,12 +120,11 @@ def expected_scopes(text: str) -> list[tuple[int, int, int, str, str]]:
 
 
 @pytest.fixture(scope="module")
-def node_tokens():
+def node_tokens(ci_tool):
     node = shutil.which("node")
-    if node is None:
-        pytest.skip("node is not installed (the README's set-up needs only Python; CI has node)")
-    if not (NODE_DIR / "node_modules" / "vscode-textmate").is_dir():
-        pytest.fail("the TextMate test's node packages are not installed: run  npm ci --prefix tests/editors/node")
+    ci_tool("node", node is not None, "your system's nodejs and npm packages")
+    ci_tool("the TextMate test's node packages", (NODE_DIR / "node_modules" / "vscode-textmate").is_dir(),
+            "npm ci --prefix tests/editors/node")
     files = [str(p) for p in shipped()]
     proc = subprocess.run([node, str(NODE_DIR / "tokenize.mjs"), str(GRAMMAR), *files], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
