@@ -30,5 +30,7 @@ def test_a_present_tool_passes(ci_tool, monkeypatch):
 def test_ci_run_installs_what_the_tests_ask_for_and_sets_ci():
     ci = ROOT.joinpath(".ci", "run").read_text()
     assert "export CI=true" in ci
-    for install in ("npm ci --prefix tests/editors/node", "install -y -qq chromium"):
-        assert install in ci, install
+    assert "npm ci --prefix tests/editors/node" in ci
+    for command, package in (("chromium", "chromium"), ("nvim", "neovim")):
+        assert f"command -v {command} >/dev/null || missing+=({package})" in ci, package
+    assert 'apt-get install -y -qq "${missing[@]}"' in ci
