@@ -1,7 +1,7 @@
 """docs/editors.md's Neovim 0.7 snippet, in a real Neovim: headless `nvim` (Debian's 0.7.2 in CI,
 installed by .ci/run) loads the snippet as its init.lua, opens a .hdsl file with a mistake, and
 `hdslc lsp` (this environment's) answers: the filetype is hdsl, the diagnostics are `hdslc check`'s,
-and `gd` jumps to the definition. The snippet is read from the docs, so the docs cannot drift from
+and `gd` and <C-]> jump to the definition. The snippet is read from the docs, so the docs cannot drift from
 what is tested. Without nvim the test is skipped, and under CI=true it fails (ci_tool)."""
 
 from __future__ import annotations
@@ -38,6 +38,9 @@ vim.api.nvim_win_set_cursor(0, { 5, 10 })
 vim.cmd("normal gd")
 vim.wait(10000, function() return vim.api.nvim_win_get_cursor(0)[1] ~= 5 end, 50)
 out.after_gd = vim.api.nvim_win_get_cursor(0)
+vim.api.nvim_win_set_cursor(0, { 5, 10 })
+pcall(vim.cmd, [[execute "normal \<C-]>"]])  -- 'tagfunc': synchronous
+out.after_tag = vim.api.nvim_win_get_cursor(0)
 local f = assert(io.open(OUT, "w"))
 f:write(vim.fn.json_encode(out))
 f:close()
@@ -91,4 +94,5 @@ def test_neovim_07_snippet_gets_the_diagnostics_of_hdslc_check(tmp_path, ci_tool
     assert [(d["lnum"], d["col"], d["message"], d["code"], d["source"], d["severity"]) for d in got["diagnostics"]] == [
         (w.span.line - 1, w.span.col - 1, w.message, w.code, "hdslc", 1) for w in want]
     assert [d["code"] for d in got["diagnostics"]] == ["unknown-builtin"]
+    assert got["after_tag"] == [4, 8]  # <C-]> through 'tagfunc' too
     assert got["after_gd"] == [4, 8]  # `gd` on the vel of `seek vel`: the vel of `let vel` (line 4, column 8, 0-based)
