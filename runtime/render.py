@@ -119,10 +119,19 @@ def launch_png(tr: Trace, path: Path) -> Path:
     return _save(fig, path)
 
 
+def later_step(tr: Trace) -> int:
+    """The step moment_png draws by default: 60% of the way to the episode's end."""
+    return max(0, min(int(tr.end_step * 0.6), tr.red_pos.shape[0] - 1))
+
+
+def end_step(tr: Trace) -> int:
+    """The animation's last frame: the step the episode ended at."""
+    return min(tr.end_step, tr.red_pos.shape[0] - 1)
+
+
 def moment_png(tr: Trace, path: Path, t: int | None = None) -> Path:
     plt = _plt()
-    t = int(tr.end_step * 0.6) if t is None else int(t)
-    t = max(0, min(t, tr.red_pos.shape[0] - 1))
+    t = later_step(tr) if t is None else max(0, min(int(t), tr.red_pos.shape[0] - 1))
     fig, ax = plt.subplots(figsize=(4.5, 4.5))
     _frame(ax, tr, t, False, f"t = {t * tr.dt:.1f} s (step {t}); destroyed drones muted")
     return _save(fig, path)
@@ -135,7 +144,7 @@ def animation_gif(tr: Trace, path: Path, fps: int = 15, max_frames: int = 120) -
     plt = _plt()
     from matplotlib.animation import FuncAnimation, PillowWriter
 
-    last = min(tr.end_step, tr.red_pos.shape[0] - 1)
+    last = end_step(tr)
     frames = np.unique(np.linspace(0, last, num=min(max_frames, last + 1)).astype(int))
     fig, ax = plt.subplots(figsize=(4.5, 4.5))
 

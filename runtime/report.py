@@ -214,33 +214,65 @@ def _wrap(text: str, width: int) -> list[str]:
 
 def learning_curve(results: dict, stage1_episodes: int, out_dir: Path, scenario=(10, 15)) -> Path | None:
     """The learning curve in one large scenario: the GA baseline alone against Stages 1-4, on training episodes,
-    by simulated episodes. Stage 1 is spent once for every scenario of the grid, so Stages 1-4 start at this
-    scenario's share of it (shaded)."""
+    by simulated episodes, in two panels. Stage 1 is spent once for every scenario of the grid, so on the left,
+    every episode counted, Stages 1-4 start at this scenario's share of it (shaded); that share is often many
+    times the baselines' whole budget, which squeezes their curves against 0. The right panel counts only the
+    episodes spent in this scenario (Stage 1's share left out), on which every curve can be read."""
     plt = _plt()
     res = _pick_scenario(results, scenario)
     if res is None:
         return None
     share = stage1_episodes / max(1, len(results))
-    fig, ax = plt.subplots(figsize=(7.5, 4.2), constrained_layout=True)
-    ax.axvspan(0, share, color="#e8eef8", zorder=0)
-    ax.text(share / 2, 0.97, f"Stage 1\n(1/{len(results)} of {stage1_episodes:,})", ha="center", va="top", fontsize=7, color="#345")
-    xs = [share + x["episodes"] for x in res["rounds"]]
-    ax.plot(xs, [x["best"] for x in res["rounds"]], "o-", color="#1f5fbf", label="Stages 1-4: round's best")
-    ax.plot(xs, [x["top10"] for x in res["rounds"]], "o--", color="#1f5fbf", label="Stages 1-4: round's top-10%")
-    for key, label, color in (("ga_curve", "GA baseline", "#c0392b"), ("flat_ga_curve", "GA, matched budget", "#e69f00")):
-        c = res.get(key) or []
-        if c:
-            ax.plot([x["episodes"] for x in c], [x["best"] for x in c], "-", color=color, label=f"{label}: best")
-            ax.plot([x["episodes"] for x in c], [x["top10"] for x in c], "--", color=color, label=f"{label}: top-10%")
-    ax.set_xlim(0, None)
-    ax.set_xlabel("simulated episodes")
-    ax.set_ylabel("training win rate")
-    ax.set_ylim(0, 1.02)
-    ax.set_title(f"Learning curve, {res['reds']}R v {res['blues']}B", fontsize=10)
-    ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
+    fig, (whole, own) = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True, constrained_layout=True,
+                                     gridspec_kw={"width_ratios": [1, 1.25]})
+    whole.axvspan(0, share, color="#e8eef8", zorder=0)
+    whole.text(share / 2, 0.97, f"Stage 1\n(1/{len(results)} of {stage1_episodes:,})", ha="center", va="top", fontsize=7, color="#345")
+    for ax, offset in ((whole, share), (own, 0.0)):
+        xs = [offset + x["episodes"] for x in res["rounds"]]
+        ax.plot(xs, [x["best"] for x in res["rounds"]], "o-", color="#1f5fbf", label="Stages 1-4: round's best")
+        ax.plot(xs, [x["top10"] for x in res["rounds"]], "o--", color="#1f5fbf", label="Stages 1-4: round's top-10%")
+        for key, label, color in (("ga_curve", "GA baseline", "#c0392b"), ("flat_ga_curve", "GA, matched budget", "#e69f00")):
+            c = res.get(key) or []
+            if c:
+                ax.plot([x["episodes"] for x in c], [x["best"] for x in c], "-", color=color, label=f"{label}: best")
+                ax.plot([x["episodes"] for x in c], [x["top10"] for x in c], "--", color=color, label=f"{label}: top-10%")
+        ax.set_xlim(0, None)
+        ax.set_ylim(0, 1.02)
+    whole.set_xlabel("simulated episodes, Stage 1's share included")
+    own.set_xlabel("simulated episodes in this scenario (Stage 1's share left out)")
+    whole.set_ylabel("training win rate")
+    whole.set_title("(a) every episode counted", fontsize=9)
+    own.set_title("(b) this scenario's episodes only", fontsize=9)
+    fig.suptitle(f"Learning curve, {res['reds']}R v {res['blues']}B", fontsize=10)
+    own.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
     path = Path(out_dir) / "learning_curve.png"
     _save(fig, path)
     return path
+
+
+def engagement_figures(paths, tr, reds: int, blues: int) -> list[tuple[Path, str]]:
+    """Captions for render.render_all's pictures of one episode of Stage 4's best team: the launch, a later
+    moment and the animation, each its own (told apart by the names render_all gives them)."""
+    from hdsl.runtime import render
+
+    where = (f"Stage 4's best team at {reds}R v {blues}B (blue: defenders, red: attackers), on an episode outside "
+             f"every training, validation and held-out set")
+    t, last = render.later_step(tr), render.end_step(tr)
+    out = []
+    for p in paths:
+        p = Path(p)
+        if p.name.endswith("_launch.png"):
+            cap = f"One engagement of {where}: the launch (t = 0), with each attacker's path over the episode dashed."
+        elif p.name.endswith("_later.png"):
+            cap = (f"The same engagement at t = {t * tr.dt:.1f} s (step {t} of {last}, 60% of the way through); "
+                   f"destroyed drones are muted.")
+        elif p.suffix == ".gif":
+            end = render.CAUSES.get(int(tr.cause), "")
+            cap = f"The same engagement animated, from the launch to its end at t = {last * tr.dt:.1f} s" + (f": {end}." if end else ".")
+        else:
+            cap = f"One engagement of {where}."
+        out.append((p, cap))
+    return out
 
 
 def paper_rows(results: dict) -> list[dict]:
@@ -262,6 +294,40 @@ def paper_rows(results: dict) -> list[dict]:
 
 def _fmt_ci(v, ci) -> str:
     return f"{float(v):.3f} [{float(ci[0]):.3f}, {float(ci[1]):.3f}]"
+
+
+def comparison_matrix(results: dict) -> str:
+    """The paired comparisons as one HTML table row per scenario and one column per pair of methods: each cell
+    `+0.120 > / +0.250 >`, the difference in the top-10% mean and in the best with their verdicts, shaded
+    green where both lie above 0, red where either lies below."""
+    import html
+
+    e = html.escape
+    pairs = []
+    for res in results.values():
+        for pair in res["comparisons"]:
+            if pair not in pairs:
+                pairs.append(pair)
+
+    def label(pair):
+        a, b = pair.split("-")
+        return f"{METHOD_LABELS[a]} − {METHOD_LABELS[b]}"
+
+    head = "<tr><th>R</th><th>B</th><th>B/R</th>" + "".join(f"<th>{e(label(p))}</th>" for p in pairs) + "</tr>"
+    body = []
+    for (r, x), res in sorted(results.items()):
+        cells = []
+        for pair in pairs:
+            c = res["comparisons"].get(pair)
+            if c is None:
+                cells.append("<td>—</td>")
+                continue
+            verdicts = (c["top10"]["verdict"], c["best"]["verdict"])
+            cls = ' class="lt"' if "<" in verdicts else ' class="gt"' if verdicts == (">", ">") else ""
+            text = f"{c['top10']['diff']:+.3f} {verdicts[0]} / {c['best']['diff']:+.3f} {verdicts[1]}"
+            cells.append(f"<td{cls}>{e(text)}</td>")
+        body.append(f"<tr><td>{r}</td><td>{res['blues']}</td><td>{x:g}</td>{''.join(cells)}</tr>")
+    return f'<table class="matrix">{head}{"".join(body)}</table>'
 
 
 def index_html(cfg, results: dict, names, figures: list[tuple[Path, str]], out_dir: Path, summary_rows: list[dict],
@@ -291,6 +357,7 @@ def index_html(cfg, results: dict, names, figures: list[tuple[Path, str]], out_d
                               f"{c['top10']['diff']:+.3f} [{c['top10']['ci95'][0]:+.3f}, {c['top10']['ci95'][1]:+.3f}] {c['top10']['verdict']}",
                               f"{c['best']['diff']:+.3f} [{c['best']['ci95'][0]:+.3f}, {c['best']['ci95'][1]:+.3f}] {c['best']['verdict']}"))
     comparisons = table(("R", "B", "B/R", "difference", "top-10% mean", "best"), comp_rows)
+    matrix = comparison_matrix(results)
     held = sum(bool(res.get("ordering_holds")) for res in results.values())
     paper = table(("number", "paper's scenario", "paper", "hdsl [95% CI]", "hdsl's scenario"),
                   [(p["what"], p["scenario"], p["paper"], _fmt_ci(p["hdsl"]["value"], p["hdsl"]["ci95"]) if p["hdsl"] else "not run",
@@ -299,12 +366,13 @@ def index_html(cfg, results: dict, names, figures: list[tuple[Path, str]], out_d
     figs = "".join(
         f'<figure><img src="{e(str(p.relative_to(out_dir)))}" alt="{e(cap.split(".")[0])}"><figcaption>{e(cap)}</figcaption></figure>'
         for p, cap in figures if p and Path(p).exists())
-    legend = "".join(f"<li>#{i} {e(n)}</li>" for i, n in enumerate(names))
+    legend = "".join(f"<li>#{i} {e(n)}</li>" for i, n in enumerate(names))  # the figures' numbers; the list adds none
     page = f"""<!doctype html><html><head><meta charset="utf-8"><title>hdsl run report</title>
 <style>body{{font-family:system-ui,sans-serif;margin:2em auto;max-width:1200px;padding:0 1em;color:#222}}
 table{{border-collapse:collapse;margin:0.5em 0 1.5em}}td,th{{border:1px solid #ccc;padding:3px 8px;text-align:right;font-size:0.9em}}
 th{{background:#f3f3f3}}img{{max-width:100%}}figure{{margin:1.5em 0}}figcaption{{font-size:0.9em;color:#444;max-width:60em}}
-pre{{background:#f6f6f6;padding:1em;overflow:auto}}ol.h{{columns:3}}</style></head><body>
+pre{{background:#f6f6f6;padding:1em;overflow:auto}}ul.h{{columns:3;list-style:none;padding-left:1em}}
+td.gt{{background:#dff0d8}}td.lt{{background:#f8dcdc}}td.m{{text-align:left}}details{{margin:0 0 1.5em}}summary{{cursor:pointer}}</style></head><body>
 <h1>hdsl run report</h1>
 <p>Wall-clock {wall_s:.0f} s (this invocation's: a resumed run counts only its own time). Every win rate below is measured on {pc.heldout_episodes} held-out episodes per scenario,
 the same episodes for every method. Each method's best and top-10% were chosen before that: shortlisted on the episodes it
@@ -314,13 +382,15 @@ so no number here is picked on the episodes that report it. Brackets are 95% Wil
 <h2>Paired comparisons</h2>
 <p>Differences between methods on the same held-out episodes, with 95% paired bootstrap intervals ({pc.bootstrap} resamples
 of episodes): &gt; the interval lies above 0, &lt; below 0, ≈ it contains 0. The ordering Stage 4 ≥ Stage 3 &gt; GA baseline
-≥ random holds, on both statistics, in {held} of {len(results)} scenarios.</p>{comparisons}
+≥ random holds, on both statistics, in {held} of {len(results)} scenarios. One row per scenario, each cell
+the difference in win rate, top-10% mean / best, and its verdict; the intervals are in the full table below it.</p>{matrix}
+<details><summary>All {len(comp_rows)} comparisons, with their 95% intervals</summary>{comparisons}</details>
 <h2>The paper's numbers beside this run's</h2>
 <p>The paper publishes no simulator constants, so absolute values can differ: this simulator's constants are calibrated so
 that the small cells are neither trivial nor hopeless (docs/simulator.md). The shape of the result is what should match.</p>{paper}
 <h2>Budgets</h2>{budget}
 <h2>Figures</h2>{figs}
-<h2>Heuristics (numbered from 0, as in the figures)</h2><ol class="h" start="0">{legend}</ol>
+<h2>Heuristics (numbered from 0, as in the figures)</h2><ul class="h">{legend}</ul>
 <h2>Config</h2><pre>{e(_json.dumps(cfg.to_dict(), indent=2))}</pre>
 </body></html>"""
     path = out_dir / "index.html"
@@ -328,5 +398,6 @@ that the small cells are neither trivial nor hopeless (docs/simulator.md). The s
     return path
 
 
-__all__ = ["METHOD_LABELS", "PAPER_NUMBERS", "figure6", "heatmap", "index_html", "learning_curve", "paper_rows",
+__all__ = ["METHOD_LABELS", "PAPER_NUMBERS", "comparison_matrix", "engagement_figures", "figure6", "heatmap", "index_html",
+           "learning_curve", "paper_rows",
            "pipeline_heatmaps", "stage1_plots", "write_text"]

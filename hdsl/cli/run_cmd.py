@@ -151,8 +151,10 @@ def _report(cfg, blue, red, out, results, rows, wall):
          "population in one small cell, (b) the GA baseline and (c) Stage 4 in one large scenario."),
         (report.learning_curve(results, stage1_episodes(cfg), rdir),
          "Learning curve in one large scenario: training win rate (best and top-10% of each round or generation) "
-         "against simulated episodes. Stage 1 is spent once for every scenario of the grid, so Stages 1-4 start at "
-         "this scenario's share of it (shaded); the GA baseline starts from nothing."),
+         "against simulated episodes. Stage 1 is spent once for every scenario of the grid: (a) counts every episode, "
+         "so Stages 1-4 start at this scenario's share of Stage 1 (shaded), often many times the baselines' whole "
+         "budget; (b) counts only the episodes spent in this scenario, so every curve can be read. The GA baseline "
+         "starts from nothing."),
         (out / "stage1" / "heatmaps.png",
          "Figure 3. Stage 1 on the small cells (rows reds, columns blues): a random population against the GA's final "
          "population, top-10% mean and best; the GA's best is measured on held-out episodes (the P(r, b) that Stage 2 "
@@ -165,7 +167,5 @@ def _report(cfg, blue, red, out, results, rows, wall):
     arrays, meta = read_arrays(out / "pipeline" / f"R{r}_B{res['blues']}" / "best.npz")
     best = jax.tree_util.tree_map(lambda x: x[0], chromosome_from(arrays, "", r))
     tr = render.record(jax.random.key(cfg.seed + 99), best, Tables(blue, red), cfg.sim)
-    for p in render.render_all(tr, rdir, stem=f"best_R{r}_B{res['blues']}"):
-        figures.append((p, f"One engagement of Stage 4's best team at {r}R v {res['blues']}B (blue: defenders, red: "
-                           f"attackers), on an episode outside every training, validation and held-out set."))
+    figures += report.engagement_figures(render.render_all(tr, rdir, stem=f"best_R{r}_B{res['blues']}"), tr, r, res["blues"])
     return report.index_html(cfg, results, blue.names, figures, out, rows, wall, budgets(cfg, results))

@@ -5,6 +5,7 @@ comparison also checks that the results do not depend on the device count."""
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -42,6 +43,9 @@ def test_the_report_holds_every_figure(full_run):
                  "best_R3_B3_launch"):
         assert name in page
     assert page.count("<img") == page.count("<figcaption>") >= 6  # every figure has its caption
+    captions = re.findall(r"<figcaption>(.*?)</figcaption>", page, re.S)
+    assert len(set(captions)) == len(captions)  # its own: the launch, a later frame and the animation too
+    assert "<details>" in page and "<ol" not in page  # the full comparisons folded; heuristics numbered once (#0)
     assert "np.float" not in page and "Paired comparisons" in page and "paper" in page
     summary = json.loads((full_run / "summary.json").read_text())
     rows = summary["rows"]
