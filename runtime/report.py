@@ -219,6 +219,8 @@ def learning_curve(results: dict, stage1_episodes: int, out_dir: Path, scenario=
     times the baselines' whole budget, which squeezes their curves against 0. The right panel counts only the
     episodes spent in this scenario (Stage 1's share left out), on which every curve can be read."""
     plt = _plt()
+    from matplotlib.ticker import FuncFormatter
+
     res = _pick_scenario(results, scenario)
     if res is None:
         return None
@@ -238,6 +240,7 @@ def learning_curve(results: dict, stage1_episodes: int, out_dir: Path, scenario=
                 ax.plot([x["episodes"] for x in c], [x["top10"] for x in c], "--", color=color, label=f"{label}: top-10%")
         ax.set_xlim(0, None)
         ax.set_ylim(0, 1.02)
+        ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _pos: f"{v:,.0f}"))  # 48,000, as the page writes it
     whole.set_xlabel("simulated episodes, Stage 1's share included")
     own.set_xlabel("simulated episodes in this scenario (Stage 1's share left out)")
     whole.set_ylabel("training win rate")

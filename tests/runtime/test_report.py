@@ -126,6 +126,9 @@ def test_the_learning_curve_can_be_read_for_both_budgets(tmp_path, monkeypatch):
             out[line.get_label()] = b - a
         return out
 
+    fig.canvas.draw()
+    ticks = [t.get_text() for ax in fig.axes for t in ax.get_xticklabels() if t.get_text()]
+    assert "40,000" in ticks  # thousands separated, as the page writes its budgets
     per_panel = [spans(ax) for ax in fig.axes if ax.get_lines()]
     labels = set().union(*per_panel)
     assert {"Stages 1-4: round's best", "GA baseline: best", "GA, matched budget: best"} <= labels
