@@ -271,7 +271,7 @@ def engagement_figures(paths, tr, reds: int, blues: int) -> list[tuple[Path, str
                    f"destroyed drones are muted.")
         elif p.suffix == ".gif":
             end = render.CAUSES.get(int(tr.cause), "")
-            cap = f"The same engagement animated, from the launch to its end at t = {last * tr.dt:.1f} s" + (f": {end}." if end else ".")
+            cap = f"The same engagement animated, from the launch to its end at t = {last * tr.dt:.1f} s" + (f" ({end})." if end else ".")
         else:
             cap = f"One engagement of {where}."
         out.append((p, cap))

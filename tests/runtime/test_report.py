@@ -99,7 +99,7 @@ def test_each_engagement_picture_has_its_own_caption(tmp_path):
     assert len({launch, later, gif}) == 3
     assert "launch (t = 0)" in launch and "10R v 15B" in launch
     assert "t = 12.0 s (step 120 of 200" in later  # the step render.moment_png draws
-    assert "animated" in gif and "t = 20.0 s" in gif and "every attacker destroyed" in gif
+    assert "animated" in gif and gif.endswith("its end at t = 20.0 s (blue wins: every attacker destroyed).")
     for p in paths:
         p.write_bytes(b"x")
     page = page_of(tmp_path, made_up_results(), figures=figs)
