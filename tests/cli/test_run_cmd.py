@@ -5,6 +5,7 @@ comparison also checks that the results do not depend on the device count."""
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -42,6 +43,9 @@ def test_the_report_holds_every_figure(full_run):
                  "best_R3_B3_launch"):
         assert name in page
     assert page.count("<img") == page.count("<figcaption>") >= 6  # every figure has its caption
+    captions = re.findall(r"<figcaption>(.*?)</figcaption>", page, re.S)
+    assert len(set(captions)) == len(captions)  # its own: the launch, a later frame and the animation too
+    assert "<details>" in page and "<ol" not in page  # the full comparisons folded; heuristics numbered once (#0)
     assert "np.float" not in page and "Paired comparisons" in page and "paper" in page
     summary = json.loads((full_run / "summary.json").read_text())
     rows = summary["rows"]
@@ -56,15 +60,14 @@ def test_the_report_holds_every_figure(full_run):
     assert len(summary["paper"]) == 8
 
 
-def test_the_report_renders_in_a_real_browser(full_run, tmp_path):
+def test_the_report_renders_in_a_real_browser(full_run, tmp_path, ci_tool):
     """index.html in headless Chromium: the page and its figures load, plain numbers, a caption under every figure."""
     import shutil
 
     import matplotlib.image
 
     chromium = shutil.which("chromium") or shutil.which("chromium-browser")
-    if chromium is None:
-        pytest.skip("chromium is not installed (.ci/run installs it)")
+    ci_tool("chromium", chromium is not None, "apt-get install chromium")
     page = (full_run / "index.html").as_uri()
     flags = [chromium, "--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars", "--window-size=1280,3000"]
     dom = subprocess.run([*flags, "--dump-dom", page], capture_output=True, text=True, timeout=180).stdout
