@@ -133,7 +133,8 @@ def tables() -> Tables:
 
 @pytest.fixture(scope="session")
 def config() -> SimConfig:
-    return SimConfig()
+    """The hand-made-state tests' constants (reach 0.03 blue-red, 0.095 red-target): the dense-ring scenario's."""
+    return SimConfig(scenario="dense-ring")
 
 
 @pytest.fixture()
