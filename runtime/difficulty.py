@@ -54,6 +54,14 @@ class Row:
     kills_per_loss: float  # reds killed by blues per blue lost (every team of the policy pooled)
     steps: float  # mean episode length, in steps
 
+    @classmethod
+    def from_dict(cls, d: dict) -> "Row":
+        """The inverse of as_dict."""
+        d = dict(d)
+        if d.get("kills_per_loss") is None:
+            d["kills_per_loss"] = math.inf
+        return cls(**d)
+
     def as_dict(self) -> dict:
         """JSON-ready: kills_per_loss is None where no blue was lost (an infinite ratio)."""
         d = asdict(self)
@@ -223,6 +231,39 @@ def check_monotone(rows: Sequence[Row], *, from_reds: int = 10, policies: Sequen
     return rises
 
 
+def run_curve(cfg, blue, red, folder, *, progress=None) -> tuple[list[Row], list[Rise]] | None:
+    """The run config's curve (its [sim] and [difficulty] tables) for `hdslc run`'s report,
+    cached in folder/curve.json with what it was measured on (the sim, the settings, the
+    two tables' hashes), so a resumed run reuses it; curve.png beside it. None when
+    difficulty.enabled is false."""
+    import hashlib
+    import json
+
+    from hdsl.runtime.storage import StorageError, read_json, write_json
+
+    d = cfg.difficulty
+    if not d.enabled:
+        return None
+    key = hashlib.sha256(json.dumps({"sim": cfg.sim.model_dump(mode="json"), "difficulty": d.model_dump(mode="json"),
+                                     "seed": cfg.seed, "blue": blue.hash, "red": red.hash}, sort_keys=True).encode()).hexdigest()
+    path = folder / "curve.json"
+    rows = None
+    if path.exists():
+        try:
+            data = read_json(path)
+            if data.get("key") == key:
+                rows = [Row.from_dict(r) for r in data["rows"]]
+        except (StorageError, KeyError, TypeError, AttributeError):
+            rows = None  # unreadable or from other settings: measured again
+    if rows is None:
+        rows = difficulty_curve(blue, red, cfg.sim, reds=d.reds, ratios=d.ratios, population=d.population,
+                                episodes=d.episodes, seed=cfg.seed, progress=progress)
+        write_json(path, {"key": key, "rows": [r.as_dict() for r in rows]})
+    rises = check_monotone(rows)
+    plot_curve(rows, folder / "curve.png", title=f"difficulty curve, scenario {cfg.sim.scenario}")
+    return rows, rises
+
+
 def plot_curve(rows: Sequence[Row], path, *, title: str = "") -> None:
     """A PNG: one panel per B/R, win rate against R (log scale), the random
     population's mean (thick) and every homogeneous team, with 95% intervals."""
@@ -263,4 +304,4 @@ def plot_curve(rows: Sequence[Row], path, *, title: str = "") -> None:
 
 
 __all__ = ["DEFAULT_RATIOS", "DEFAULT_REDS", "RANDOM_POLICIES", "Rise", "Row", "check_monotone", "difficulty_curve",
-           "plot_curve", "scenario_blues"]
+           "plot_curve", "run_curve", "scenario_blues"]

@@ -6,6 +6,7 @@ and validated as one pydantic model. Every error names its source and field.
     [ga]       GA operators and budget (paper: 1024 x 128 generations x 128 episodes)
     [stage1]   which cells (reds x blues) to evolve, the library, re-evaluation
     [pipeline] Stages 2-4 and the baselines (runtime/pipeline.py)
+    [difficulty] the difficulty curve the report shows (runtime/difficulty.py)
 """
 
 from __future__ import annotations
@@ -104,12 +105,33 @@ class PipelineConfig(_Section):
         return self
 
 
+class DifficultyConfig(_Section):
+    """The difficulty curve the report shows (runtime/difficulty.py; `hdslc difficulty` measures any curve)."""
+
+    reds: tuple[int, ...] = Field((5, 10, 20, 30, 50, 100), min_length=1, description="red counts R of the curve")
+    ratios: tuple[float, ...] = Field((1.0, 1.3, 1.5), min_length=1, description="B/R ratios of the curve")
+    population: int = Field(48, ge=1, description="random chromosomes per point")
+    episodes: int = Field(64, ge=2, description="episodes per team per point (the random best is chosen on half, reported on the other)")
+    enabled: bool = Field(True, description="measure it at the end of `hdslc run` (cached in the run folder)")
+
+    @model_validator(mode="after")
+    def _axes(self):
+        for r in self.reds:
+            if r < 1:
+                raise ValueError(f"reds: every R must be at least 1, got {r}")
+        for x in self.ratios:
+            if not (math.isfinite(x) and x > 0):
+                raise ValueError(f"ratios: every B/R must be a positive number, got {x}")
+        return self
+
+
 class RunConfig(_Section):
     seed: int = Field(0, description="the seed: the same seed gives the same run")
     sim: SimConfig = Field(default_factory=SimConfig)
     ga: GAConfig = Field(default_factory=GAConfig)
     stage1: Stage1Config = Field(default_factory=Stage1Config)
     pipeline: PipelineConfig = Field(default_factory=PipelineConfig)
+    difficulty: DifficultyConfig = Field(default_factory=DifficultyConfig)
 
     @model_validator(mode="after")
     def _feasible(self):
@@ -140,6 +162,7 @@ class RunConfig(_Section):
         """The digest of everything that shapes one large scenario's results: the whole config less the
         list of scenarios (pipeline.reds, pipeline.ratios), so a grid can grow or shrink and keep its finished scenarios."""
         data = self.to_dict()
+        data.pop("difficulty", None)  # the curve the report shows shapes no scenario's result
         data["pipeline"] = {k: v for k, v in data["pipeline"].items() if k not in ("reds", "ratios")}
         return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()
 

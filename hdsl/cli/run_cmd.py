@@ -46,8 +46,9 @@ def run(args, ui) -> int:
         results = _pipeline(cfg, blue, red, out, ui)
         distributed.barrier("hdsl-pipeline")
         wall = time.perf_counter() - t0
+        curve = _difficulty(cfg, blue, red, out, ui)
         rows = summary_rows(results)
-        report = _report(cfg, blue, red, out, results, rows, wall)
+        report = _report(cfg, blue, red, out, results, rows, wall, curve)
         write_json(out / "summary.json", {
             "wall_seconds": wall, "rows": rows, "stage1_seconds": stage1["summary"]["seconds"],
             "budgets": budgets(cfg, results),
@@ -86,6 +87,17 @@ def _pipeline(cfg, blue, red, out, ui):
                 bar.update(task, status=f"{info['reds']}R×{info['blues']}B: baselines, selection and held-out evaluation")
 
         return run_pipeline(cfg, blue, red, out, progress=progress)
+
+
+def _difficulty(cfg, blue, red, out, ui):
+    """The run config's difficulty curve (difficulty/curve.json and curve.png), or None when disabled."""
+    from hdsl.runtime.difficulty import run_curve
+
+    if not cfg.difficulty.enabled:
+        return None
+    ui.info(f"difficulty curve: R {', '.join(map(str, cfg.difficulty.reds))} x B/R "
+            f"{', '.join(f'{q:g}' for q in cfg.difficulty.ratios)} (cached in {out / 'difficulty'})")
+    return run_curve(cfg, blue, red, out / "difficulty")
 
 
 def summary_rows(results):
@@ -128,7 +140,7 @@ def budgets(cfg, results) -> dict:
     return out
 
 
-def _report(cfg, blue, red, out, results, rows, wall):
+def _report(cfg, blue, red, out, results, rows, wall, curve=None):
     import jax
 
     from hdsl.runtime import render, report
@@ -162,6 +174,8 @@ def _report(cfg, blue, red, out, results, rows, wall):
         (out / "stage1" / "learning_curves.png",
          "Stage 1 learning curves: the GA's best and mean fitness per generation in every cell (training episodes)."),
     ]
+    if curve is not None:
+        figures.append((out / "difficulty" / "curve.png", difficulty_caption(cfg, curve)))
     # a rendered episode of the best large team
     (r, ratio), res = max(results.items(), key=lambda kv: (kv[0][0], kv[1]["methods"]["stage4"]["best"]))
     arrays, meta = read_arrays(out / "pipeline" / f"R{r}_B{res['blues']}" / "best.npz")
@@ -169,3 +183,16 @@ def _report(cfg, blue, red, out, results, rows, wall):
     tr = render.record(jax.random.key(cfg.seed + 99), best, Tables(blue, red), cfg.sim)
     figures += report.engagement_figures(render.render_all(tr, rdir, stem=f"best_R{r}_B{res['blues']}"), tr, r, res["blues"])
     return report.index_html(cfg, results, blue.names, figures, out, rows, wall, budgets(cfg, results))
+
+
+def difficulty_caption(cfg, curve) -> str:
+    rows, rises = curve
+    d = cfg.difficulty
+    head = (f"Difficulty curve of this run's scenario ({cfg.sim.scenario}): win rate against R at each B/R, for a random "
+            f"population ({d.population} chromosomes: the mean, thick) and every heuristic as a homogeneous team at its "
+            f"defaults, {d.episodes} shared episodes a point, 95% intervals. A scenario that tests the method gets no "
+            f"easier as R grows. ")
+    if rises:
+        return head + "Here it does, beyond the intervals: " + "; ".join(str(r) for r in rises[:6]) + (
+            f" (and {len(rises) - 6} more)" if len(rises) > 6 else "") + "."
+    return head + "No curve rises with R beyond its intervals from R = 10 on."

@@ -18,7 +18,9 @@ TINY = ["--set", "ga.population=6", "--set", "ga.generations=2", "--set", "ga.ep
         "--set", "stage1.reds=[1,2]", "--set", "stage1.blues=[1,2]",
         "--set", "pipeline.reds=[3]", "--set", "pipeline.ratios=[1.0]", "--set", "pipeline.k=2",
         "--set", "pipeline.allocations=2", "--set", "pipeline.population=6", "--set", "pipeline.episodes=6",
-        "--set", "pipeline.rounds=2", "--set", "pipeline.heldout_episodes=16", "--set", "pipeline.baseline_population=6", "-q"]
+        "--set", "pipeline.rounds=2", "--set", "pipeline.heldout_episodes=16", "--set", "pipeline.baseline_population=6",
+        "--set", "difficulty.reds=[2,3]", "--set", "difficulty.ratios=[1.0]", "--set", "difficulty.population=3",
+        "--set", "difficulty.episodes=4", "-q"]
 
 
 def _run(out, cpu_devices):
@@ -40,8 +42,11 @@ def full_run(tmp_path_factory):
 def test_the_report_holds_every_figure(full_run):
     page = (full_run / "index.html").read_text()
     for name in ("fig5_heatmaps", "fig6_cooccurrence", "learning_curve", "stage1/heatmaps", "stage1/learning_curves",
-                 "best_R3_B3_launch"):
+                 "best_R3_B3_launch", "difficulty/curve.png"):
         assert name in page
+    assert "Difficulty curve of this run's scenario (wide-ring)" in page
+    curve = json.loads((full_run / "difficulty" / "curve.json").read_text())
+    assert {(r["reds"], r["blues"]) for r in curve["rows"]} == {(2, 2), (3, 3)}
     assert page.count("<img") == page.count("<figcaption>") >= 6  # every figure has its caption
     captions = re.findall(r"<figcaption>(.*?)</figcaption>", page, re.S)
     assert len(set(captions)) == len(captions)  # its own: the launch, a later frame and the animation too

@@ -101,3 +101,25 @@ def test_plot_writes_a_png(tmp_path):
 
 def test_scenario_default_is_a_named_scenario():
     assert SimConfig().scenario in SimConfig.model_fields["scenario"].description
+
+
+def test_the_run_curve_is_cached_and_remeasured_when_its_settings_change(tmp_path, tables, monkeypatch):
+    from hdsl.runtime.runconfig import load_run_config
+
+    sets = ["difficulty.reds=[2]", "difficulty.ratios=[1.0]", "difficulty.population=2", "difficulty.episodes=4"]
+    cfg = load_run_config("quick", None, sets + ["sim.scenario=dense-ring"])
+    calls = []
+    real = D.difficulty_curve
+    monkeypatch.setattr(D, "difficulty_curve", lambda *a, **k: calls.append(1) or real(*a, **k))
+    rows, rises = D.run_curve(cfg, tables.blue, tables.red, tmp_path)
+    assert (tmp_path / "curve.png").exists() and (tmp_path / "curve.json").exists()
+    again, _ = D.run_curve(cfg, tables.blue, tables.red, tmp_path)
+    assert again == rows and len(calls) == 1  # the cached curve, read back exactly
+    other = load_run_config("quick", None, sets + ["sim.scenario=dense-ring", "difficulty.episodes=6"])
+    D.run_curve(other, tables.blue, tables.red, tmp_path)
+    assert len(calls) == 2
+    (tmp_path / "curve.json").write_text("{not json")
+    D.run_curve(other, tables.blue, tables.red, tmp_path)  # a corrupt cache is measured again, not an error
+    assert len(calls) == 3
+    off = load_run_config("quick", None, sets + ["difficulty.enabled=false"])
+    assert D.run_curve(off, tables.blue, tables.red, tmp_path) is None
