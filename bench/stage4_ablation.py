@@ -19,7 +19,8 @@ import sys
 import time
 from pathlib import Path
 
-VARIANTS = {
+# the refinement's settings, each with the paper's proposal (fresh samples)
+REFINEMENTS = {
     # the paper: n and w_obs over every round, the Stage 1 prior once, full-rate credit, fresh samples, DP on held-out P
     "paper": {"proposal": "sample"},
     # before this change: this round's evidence shrunk toward the last estimate, per-group credit, DP on refined cells
@@ -27,20 +28,25 @@ VARIANTS = {
     "share": {"attribution": "share", "proposal": "sample"},
     "refined_dp": {"dp_input": "refined", "attribution": "share", "proposal": "sample"},
     "evaluations": {"count": "evaluations", "prior_k": 4.0, "proposal": "sample"},
-    "swap": {"proposal": "swap"},
-    "mutate": {"proposal": "mutate"},
-    # half swaps, half fresh chromosomes whose members are chosen by Thompson sampling from an additive model
-    "model": {"proposal": "model"},
     # a control: the same rounds and elites, but the weights never move from Stage 1's
     "no_refinement": {"prior_k": 1e12, "proposal": "sample"},
 }
+
+
+def variants() -> dict[str, dict]:
+    """The refinement variants, then every registered Stage 4 proposal with the paper's refinement
+    (runtime/stage4.py: PROPOSALS; "sample" is the paper itself, so it is not run twice)."""
+    from hdsl.runtime.stage4 import PROPOSALS
+
+    return {**REFINEMENTS, **{name: {"proposal": name} for name in PROPOSALS if name != "sample"}}
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--run", required=True, help="a run directory with a finished Stage 1 (hdslc run or hdslc evolve)")
     ap.add_argument("--scenarios", default="10x1.3,10x1.5", help="RxRATIO,... (default: 10x1.3,10x1.5)")
-    ap.add_argument("--variants", default=",".join(VARIANTS), help=f"comma-separated, from {', '.join(VARIANTS)}")
+    ap.add_argument("--variants", default=None, help="comma-separated (default: all): the refinement variants "
+                    f"{', '.join(REFINEMENTS)} and the registered Stage 4 proposals")
     ap.add_argument("--json", action="store_true", help="print only the JSON")
     args = ap.parse_args(argv)
 
@@ -48,7 +54,8 @@ def main(argv=None) -> int:
 
     use_cpu_cores()
     from hdsl.cli._run_common import load_tables
-    from hdsl.runtime.pipeline import load_libraries, load_ptable, run_scenario, scenario_blues
+    from hdsl.runtime.library import load_libraries, load_ptable
+    from hdsl.runtime.pipeline import run_scenario, scenario_blues
     from hdsl.runtime.runconfig import RunConfig
     from hdsl.runtime.sim import Tables
     from hdsl.runtime.stage1 import Evaluator
@@ -57,10 +64,11 @@ def main(argv=None) -> int:
     try:
         base = RunConfig.model_validate(json.loads((run / "config.json").read_text()))
         scenarios = [(int(a), float(b)) for a, b in (s.split("x") for s in args.scenarios.split(","))]
-        variants = args.variants.split(",")
-        unknown = [v for v in variants if v not in VARIANTS]
+        known = variants()
+        chosen = args.variants.split(",") if args.variants else list(known)
+        unknown = [v for v in chosen if v not in known]
         if unknown:
-            raise ValueError(f"unknown variant(s) {', '.join(unknown)}; choose from {', '.join(VARIANTS)}")
+            raise ValueError(f"unknown variant(s) {', '.join(unknown)}; choose from {', '.join(known)}")
     except (OSError, ValueError) as exc:
         print(f"stage4_ablation: {exc}", file=sys.stderr)
         return 2
@@ -71,8 +79,8 @@ def main(argv=None) -> int:
     for reds, ratio in scenarios:
         blues = scenario_blues(reds, ratio)
         row = out["scenarios"][f"R{reds}_B{blues}"] = {}
-        for name in variants:
-            pc = base.pipeline.model_copy(update=dict(VARIANTS[name], reds=(reds,), ratios=(ratio,)))
+        for name in chosen:
+            pc = base.pipeline.model_copy(update=dict(known[name], reds=(reds,), ratios=(ratio,)))
             cfg = base.model_copy(update={"pipeline": pc})
             pop = max(pc.population, pc.baseline_population)
             items = min(cfg.stage1.chunk, pop * pc.episodes)

@@ -5,7 +5,7 @@ and validated as one pydantic model. Every error names its source and field.
     [sim]      the engagement model (runtime/config.py: SimConfig)
     [ga]       GA operators and budget (paper: 1024 x 128 generations x 128 episodes)
     [stage1]   which cells (reds x blues) to evolve, the library, re-evaluation
-    [pipeline] Stages 2-4 and the baselines (runtime/pipeline.py)
+    [pipeline] Stages 2-4 and the baselines (runtime/pipeline.py; Stage 4's settings: runtime/stage4.py)
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ import tomllib
 from importlib import resources
 from typing import Any, Literal, Mapping, Sequence
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from hdsl.runtime.config import ConfigError, SimConfig, read_toml, reject_bools
 
@@ -77,13 +77,14 @@ class PipelineConfig(_Section):
                                   "(the paper); 'per_round': this round's evidence shrunk toward the previous estimate")
     attribution: Literal["full", "share"] = Field(
         "full", description="credit per group: 'full' = the full team's win rate (the paper); 'share' = win rate ** (1/G)")
-    proposal: Literal["sample", "swap", "mutate", "model"] = Field(
-        "model", description="Stage 4's new chromosomes: 'model' (default) = half of them the best chromosomes so far with "
-                             "one group's sub-chromosome replaced from its cell's refined weights, half fresh chromosomes whose "
-                             "members are chosen by Thompson sampling from an additive model of member effects fitted to every "
-                             "team played; 'swap' = the same swaps, half fresh samples from the refined weights; "
-                             "'sample' = all fresh Stage 3 samples from the refined weights (the paper); 'mutate' = a third "
-                             "swaps, a third the best chromosomes with one group's genes mutated as the GA mutates, a third fresh")
+    proposal: str = Field(
+        "model", description="Stage 4's new chromosomes, a proposal registered in runtime/stage4.py (PROPOSALS): 'model' "
+                             "(default) = half of them the best chromosomes so far with one group's sub-chromosome replaced "
+                             "from its cell's refined weights, half fresh chromosomes whose members are chosen by Thompson "
+                             "sampling from an additive model of member effects fitted to every team played; 'swap' = the "
+                             "same swaps, half fresh samples from the refined weights; 'sample' = all fresh Stage 3 samples "
+                             "from the refined weights (the paper); 'mutate' = a third swaps, a third the best chromosomes "
+                             "with one group's genes mutated as the GA mutates, a third fresh")
     dp_input: Literal["heldout", "refined"] = Field(
         "heldout", description="the table Stage 4's DP reads: 'heldout' = Stage 1's held-out P(r, b) every round; "
                                "'refined' = each cell's best refined estimate (untried cells keep P)")
@@ -92,6 +93,15 @@ class PipelineConfig(_Section):
     heldout_episodes: int = Field(512, ge=1, description="fresh episodes for every reported win rate")
     baseline_population: int = Field(64, ge=2, description="random and matched-budget GA baseline population on the large scenario")
     bootstrap: int = Field(2000, ge=100, description="paired bootstrap resamples for the intervals on differences between methods")
+
+    @field_validator("proposal")
+    @classmethod
+    def _registered(cls, name: str) -> str:
+        from hdsl.runtime.stage4 import PROPOSALS  # registers the built-in proposals; imported only to validate
+
+        if name not in PROPOSALS:
+            raise ValueError(f"unknown Stage 4 proposal {name!r}; registered: {', '.join(sorted(PROPOSALS))}")
+        return name
 
     @model_validator(mode="after")
     def _scenarios(self):

@@ -119,7 +119,8 @@ def _print(ui, rows, results):
 
 
 def budgets(cfg, results) -> dict:
-    from hdsl.runtime.pipeline import METHODS, stage1_episodes
+    from hdsl.runtime.baselines import stage1_episodes
+    from hdsl.runtime.pipeline import METHODS
     from hdsl.runtime.report import METHOD_LABELS
 
     out = {"Stage 1 (every cell, once for the grid)": stage1_episodes(cfg)}
@@ -132,7 +133,7 @@ def _report(cfg, blue, red, out, results, rows, wall):
     import jax
 
     from hdsl.runtime import render, report
-    from hdsl.runtime.pipeline import stage1_episodes
+    from hdsl.runtime.baselines import stage1_episodes
     from hdsl.runtime.sim import Tables
     from hdsl.runtime.stage1 import chromosome_from
     from hdsl.runtime.storage import read_arrays

@@ -1,4 +1,4 @@
-"""Stages 3-4 pieces: assembly, the paper's refinement and its variants, honest selection, paired intervals."""
+"""Stages 2-4 pieces: assembly, the paper's refinement and its variants, honest selection, paired intervals."""
 
 import jax
 import numpy as np
@@ -7,9 +7,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hdsl.runtime import dp
-from hdsl.runtime.pipeline import (Candidate, Library, assemble, cell_table, compare, fit_members, model_sample,
-                                   mutate_one_group, ordering_holds, paired_interval, refine, scenario_blues, select,
-                                   shrunk_rates, swap_one_group, validation_budget)
+from hdsl.runtime.library import Library
+from hdsl.runtime.pipeline import scenario_blues
+from hdsl.runtime.selection import compare, ordering_holds, paired_interval, select, shrunk_rates, validation_budget
+from hdsl.runtime.stage2 import cell_table
+from hdsl.runtime.stage3 import assemble
+from hdsl.runtime.stage4 import Candidate, fit_members, model_sample, mutate_one_group, refine, swap_one_group
 from hdsl.runtime.runconfig import coverable
 
 
