@@ -47,14 +47,14 @@ def scenario_keys(seed: int, reds: int, blues: int) -> dict:
 
 
 def _finished(out: Path, digest: str) -> dict | None:
-    """The scenario's result when result.json exists and was made with this config."""
+    """The scenario's result when it is complete (result.json and best.npz) and made with this config."""
     done = out / "result.json"
     if not done.exists():
         return None
     res = read_json(done)
     if not (isinstance(res, dict) and res.get("config") == digest):
         raise StorageError(f"{done}: made with another config; delete it or use another --out")
-    return res
+    return res if (out / "best.npz").exists() else None  # a deleted best.npz: redo the selection (resumed) to rewrite it
 
 
 def run_rounds(cfg: RunConfig, evaluator: Evaluator, allocator: Allocator, state: Stage4State, key, out: Path,

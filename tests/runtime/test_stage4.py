@@ -1,6 +1,8 @@
-"""Stage 4's proposals by name: one registered from outside runtime/ runs a scenario's rounds. The simulator is a stand-in (a rate from the team's heuristic ids), so
+"""Stage 4's proposals by name: one registered from outside runtime/ runs a scenario's rounds; a rerun
+rewrites a deleted best.npz. The simulator is a stand-in (a rate from the team's heuristic ids), so
 these run in moments."""
 
+import json
 from types import SimpleNamespace
 
 import jax
@@ -13,6 +15,7 @@ from hdsl.runtime.pipeline import run_scenario
 from hdsl.runtime.runconfig import load_run_config
 from hdsl.runtime.stage3 import Member
 from hdsl.runtime.stage4 import PROPOSALS, Proposal, register
+from hdsl.runtime.storage import read_arrays
 
 N_HEURISTICS = 10
 SMALL = ["stage1.reds=[1,2]", "stage1.blues=[1,3]", "pipeline.reds=[3]", "pipeline.ratios=[1.0]", "pipeline.k=2",
@@ -103,3 +106,15 @@ def test_the_config_names_the_registered_proposals(uniform_group):
     with pytest.raises(ConfigError, match="pipeline.proposal.*unknown Stage 4 proposal 'nope'.*uniform_group"):
         load_run_config("quick", overrides=["pipeline.proposal=nope"])
 
+
+def test_a_rerun_rewrites_a_deleted_best_npz(tmp_path):
+    out = tmp_path / "R3_B3"
+    first = _scenario(out)
+    best, meta = read_arrays(out / "best.npz")
+    (out / "best.npz").unlink()
+    again = _scenario(out)
+    assert (out / "best.npz").exists()
+    best2, meta2 = read_arrays(out / "best.npz")
+    assert meta2 == meta and best2.keys() == best.keys() and all(np.array_equal(best[k], best2[k]) for k in best)
+    drop = lambda r: {k: v for k, v in r.items() if k != "seconds"}  # noqa: E731
+    assert drop(again) == drop(first) == drop(json.loads((out / "result.json").read_text()))
