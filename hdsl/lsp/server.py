@@ -171,63 +171,72 @@ def _safe_check(text: str, path: str) -> A.CheckResult:
         return A.CheckResult([Diagnostic(path, NO_SPAN, f"internal error in the hdsl checker ({type(exc).__name__}: {exc}); this is a bug in hdsl, please report it", "internal")], None)
 
 
-def _guarded(default=None):
+def _request(server: HdslServer, feature: str, options=None, analysed: bool = True):
+    """Register `fn(ls, params, doc, an)` as the server's handler of the request `feature` on one
+    document: `doc` its record, `an` its analysis (None unless `analysed`). The handler answers
+    null for a document that is not open, and is guarded: an unexpected error is logged and
+    answers null."""
     def wrap(fn):
-        def run(ls, params):
+        def handler(ls: HdslServer, params):
             try:
-                return fn(ls, params)
-            except Exception:  # noqa: BLE001
+                if analysed:
+                    got = ls.analysis(params.text_document.uri)
+                    return None if got is None else fn(ls, params, *got)
+                doc = ls.sync(params.text_document.uri)
+                return None if doc is None else fn(ls, params, doc, None)
+            except Exception:  # noqa: BLE001 - one bad input never takes the server down
                 log.exception("%s failed", fn.__name__)
-                return default
-        run.__name__ = fn.__name__
-        return run
+                return None
+
+        handler.__name__ = fn.__name__
+        server.feature(feature, options)(handler)
+        return fn
     return wrap
+
+
+def _open(ls: HdslServer, params: L.DidOpenTextDocumentParams):
+    td = params.text_document
+    path = ls.workspace.get_text_document(td.uri).path or td.uri
+    ls.docs[td.uri] = _Doc(td.uri, path, td.text, td.version)
+    ls.schedule(td.uri, 0)
+
+
+def _close(ls: HdslServer, params: L.DidCloseTextDocumentParams):
+    doc = ls.docs.pop(params.text_document.uri, None)
+    if doc is not None and doc.pending is not None:
+        doc.pending.cancel()
+    ls.text_document_publish_diagnostics(L.PublishDiagnosticsParams(uri=params.text_document.uri, diagnostics=[]))
+
+
+# document notifications: open and save check at once, a change after DEBOUNCE_S, close clears the diagnostics
+_NOTIFICATIONS = {
+    L.TEXT_DOCUMENT_DID_OPEN: _open,
+    L.TEXT_DOCUMENT_DID_CHANGE: lambda ls, params: ls.schedule(params.text_document.uri, DEBOUNCE_S),
+    L.TEXT_DOCUMENT_DID_SAVE: lambda ls, params: ls.schedule(params.text_document.uri, 0),
+    L.TEXT_DOCUMENT_DID_CLOSE: _close,
+}
+
+
+def _notification(fn):
+    async def handler(ls: HdslServer, params):  # async: pygls runs it on the event loop, where schedule() needs to be
+        fn(ls, params)
+    return handler
 
 
 def make_server() -> HdslServer:
     server = HdslServer()
+    for feature, fn in _NOTIFICATIONS.items():
+        server.feature(feature)(_notification(fn))
 
-    @server.feature(L.TEXT_DOCUMENT_DID_OPEN)
-    async def did_open(ls: HdslServer, params: L.DidOpenTextDocumentParams):
-        td = params.text_document
-        path = ls.workspace.get_text_document(td.uri).path or td.uri
-        ls.docs[td.uri] = _Doc(td.uri, path, td.text, td.version)
-        ls.schedule(td.uri, 0)
-
-    @server.feature(L.TEXT_DOCUMENT_DID_CHANGE)
-    async def did_change(ls: HdslServer, params: L.DidChangeTextDocumentParams):
-        ls.schedule(params.text_document.uri, DEBOUNCE_S)
-
-    @server.feature(L.TEXT_DOCUMENT_DID_SAVE)
-    async def did_save(ls: HdslServer, params: L.DidSaveTextDocumentParams):
-        ls.schedule(params.text_document.uri, 0)
-
-    @server.feature(L.TEXT_DOCUMENT_DID_CLOSE)
-    async def did_close(ls: HdslServer, params: L.DidCloseTextDocumentParams):
-        doc = ls.docs.pop(params.text_document.uri, None)
-        if doc is not None and doc.pending is not None:
-            doc.pending.cancel()
-        ls.text_document_publish_diagnostics(L.PublishDiagnosticsParams(uri=params.text_document.uri, diagnostics=[]))
-
-    @server.feature(L.TEXT_DOCUMENT_HOVER)
-    @_guarded()
-    def hover(ls: HdslServer, params: L.HoverParams):
-        got = ls.analysis(params.text_document.uri)
-        if got is None:
-            return None
-        doc, an = got
+    @_request(server, L.TEXT_DOCUMENT_HOVER)
+    def hover(ls: HdslServer, params: L.HoverParams, doc: _Doc, an: A.Analysis):
         h = an.hover(*ls.pos_in(doc, params.position))
         if h is None:
             return None
         return L.Hover(contents=L.MarkupContent(kind=L.MarkupKind.Markdown, value=h.text), range=ls.tok_range(an.index.lines, h.tok))
 
-    @server.feature(L.TEXT_DOCUMENT_COMPLETION, L.CompletionOptions(trigger_characters=["."]))
-    @_guarded()
-    def completion(ls: HdslServer, params: L.CompletionParams):
-        got = ls.analysis(params.text_document.uri)
-        if got is None:
-            return None
-        doc, an = got
+    @_request(server, L.TEXT_DOCUMENT_COMPLETION, L.CompletionOptions(trigger_characters=["."]))
+    def completion(ls: HdslServer, params: L.CompletionParams, doc: _Doc, an: A.Analysis):
         items = [
             L.CompletionItem(
                 label=it["label"], kind=_COMPLETION_KINDS[it["kind"]], detail=it["detail"],
@@ -237,36 +246,19 @@ def make_server() -> HdslServer:
         ]
         return L.CompletionList(is_incomplete=False, items=items)
 
-    @server.feature(L.TEXT_DOCUMENT_DEFINITION)
-    @_guarded()
-    def definition(ls: HdslServer, params: L.DefinitionParams):
-        got = ls.analysis(params.text_document.uri)
-        if got is None:
-            return None
-        doc, an = got
+    @_request(server, L.TEXT_DOCUMENT_DEFINITION)
+    def definition(ls: HdslServer, params: L.DefinitionParams, doc: _Doc, an: A.Analysis):
         tok = an.definition(*ls.pos_in(doc, params.position))
-        if tok is None:
-            return None
-        return L.Location(uri=doc.uri, range=ls.tok_range(an.index.lines, tok))
+        return None if tok is None else L.Location(uri=doc.uri, range=ls.tok_range(an.index.lines, tok))
 
-    @server.feature(L.TEXT_DOCUMENT_REFERENCES)
-    @_guarded()
-    def references(ls: HdslServer, params: L.ReferenceParams):
-        got = ls.analysis(params.text_document.uri)
-        if got is None:
-            return None
-        doc, an = got
+    @_request(server, L.TEXT_DOCUMENT_REFERENCES)
+    def references(ls: HdslServer, params: L.ReferenceParams, doc: _Doc, an: A.Analysis):
         include = params.context.include_declaration if params.context else True
         toks = an.references(*ls.pos_in(doc, params.position), include_declaration=include)
         return [L.Location(uri=doc.uri, range=ls.tok_range(an.index.lines, t)) for t in toks]
 
-    @server.feature(L.TEXT_DOCUMENT_DOCUMENT_SYMBOL)
-    @_guarded()
-    def document_symbol(ls: HdslServer, params: L.DocumentSymbolParams):
-        got = ls.analysis(params.text_document.uri)
-        if got is None:
-            return None
-        doc, an = got
+    @_request(server, L.TEXT_DOCUMENT_DOCUMENT_SYMBOL)
+    def document_symbol(ls: HdslServer, params: L.DocumentSymbolParams, doc: _Doc, an: A.Analysis):
         lines = an.index.lines
 
         def sym(s) -> L.DocumentSymbol:
@@ -278,12 +270,8 @@ def make_server() -> HdslServer:
 
         return [sym(s) for s in an.symbols()]
 
-    @server.feature(L.TEXT_DOCUMENT_FORMATTING)
-    @_guarded()
-    def formatting(ls: HdslServer, params: L.DocumentFormattingParams):
-        doc = ls.sync(params.text_document.uri)
-        if doc is None:
-            return None
+    @_request(server, L.TEXT_DOCUMENT_FORMATTING, analysed=False)
+    def formatting(ls: HdslServer, params: L.DocumentFormattingParams, doc: _Doc, an: None):
         out = A.format_text(doc.text, doc.path)
         if out is None or out == doc.text:
             return [] if out is not None else None
