@@ -3,7 +3,7 @@
 Checks out REV in a temporary git worktree and starts two worker processes,
 one importing hdsl from that checkout and one from this working tree, each
 pinned to the same cores. Each worker builds the full shipped table at its own
-commit and the same random chromosomes (bench/sim.py's `random_chromosomes`,
+commit and the same random chromosomes (bench/random_teams.py's `random_chromosomes`,
 from this tree), compiles `evaluate_population` for the same episodes, and runs
 it once untimed. Then the two take turns: base, new, base, new... `--repeats`
 timed runs each, so drift in the machine's speed falls on both sides alike.
@@ -43,7 +43,7 @@ import hdsl.runtime.sim as sim
 from hdsl.compiler.table import build_table
 from hdsl.heuristics import library_paths
 from hdsl.runtime.config import SimConfig
-from sim import random_chromosomes  # bench/sim.py
+from random_teams import random_chromosomes  # bench/random_teams.py
 R, B, episodes, chromosomes, seed = (int(x) for x in sys.argv[4:9])
 config = SimConfig()
 blue = build_table(paths=library_paths())

@@ -52,7 +52,7 @@ def main(argv=None) -> int:
     from hdsl.heuristics import library_paths
     from hdsl.runtime import sim
     from hdsl.runtime.config import SimConfig
-    from sim import random_chromosomes
+    from random_teams import random_chromosomes
 
     config = SimConfig()
     blue = build_table(paths=library_paths())

@@ -639,7 +639,7 @@ def main(argv=None) -> int:
     from pathlib import Path
 
     sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from sim import random_chromosomes, take  # bench/sim.py's random teams
+    from random_teams import random_chromosomes, take  # bench/random_teams.py
 
     from hdsl.heuristics import PAPER_ORDER
     from hdsl.runtime.config import SimConfig

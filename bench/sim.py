@@ -107,6 +107,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
+from random_teams import per_episode, random_chromosomes, take  # noqa: E402
 
 DEFINITION = ("agent_steps = (reds + blues) x steps of each episode until it ends, summed over the episodes "
               "timed (finished episodes no longer count; agents that died in a running episode still do); "
@@ -121,40 +122,6 @@ def log(*a):
 
 def rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-
-
-# ---------------------------------------------------------------- inputs
-
-
-def random_chromosomes(table, n_reds: int, n_blues: int, n: int, seed: int, n_warehouses: int):
-    """n random chromosomes over the whole table (every gene uniform, as
-    chromosome.random_population draws them, from NumPy so nothing compiles)."""
-    from hdsl.runtime import chromosome as C
-
-    rng = np.random.default_rng(seed)
-    return C.Chromosome(
-        hid=rng.integers(0, len(table.names), (n, n_blues)).astype(np.int32),
-        warehouse=rng.integers(0, n_warehouses, (n, n_blues)).astype(np.int32),
-        igenes=rng.integers(0, C.INT_GENE_SPAN, (n, n_blues, table.n_int)).astype(np.int32),
-        fgenes=rng.random((n, n_blues, table.n_float), dtype=np.float32),
-        squad=np.zeros((n, n_blues), np.int32), group_sizes=np.full((n, 1), n_reds, np.int32), n_reds=n_reds)
-
-
-def per_episode(pop, n_episodes: int):
-    """Chromosome of each of n_episodes episodes: episode e runs member e mod P."""
-    from hdsl.runtime import chromosome as C
-
-    p = pop.hid.shape[0]
-    idx = np.arange(n_episodes) % p
-    return C.Chromosome(*(np.asarray(getattr(pop, f))[idx] for f in
-                          ("hid", "warehouse", "igenes", "fgenes", "squad", "group_sizes")), n_reds=pop.n_reds)
-
-
-def take(pop, i):
-    from hdsl.runtime import chromosome as C
-
-    return C.Chromosome(*(np.asarray(getattr(pop, f))[i] for f in
-                          ("hid", "warehouse", "igenes", "fgenes", "squad", "group_sizes")), n_reds=pop.n_reds)
 
 
 # ---------------------------------------------------------------- peak
