@@ -3,7 +3,7 @@
 Every caller that turns ``.hdsl`` files or text into checked programs goes
 through here: ``hdslc check`` / ``compile`` (hdsl/cli/check_cmd.py), the table
 builder (``compiler.table.build_table``), the LLM screen and ingest
-(runtime/llm/) and the public API (``hdsl.load``). Nothing here prints or
+(hdsl/llm/) and the public API (``hdsl.load``). Nothing here prints or
 raises for a bad input: problems are diagnostics, returned as values.
 
     read_files(paths)      -> ([(path, text)], diagnostics)   unreadable / undecodable files

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import hdsl
 from _common import out_dir
-from hdsl.runtime.llm.fake_server import FakeChatServer, Reply
+from hdsl.llm.fake_server import FakeChatServer, Reply
 
 FIRST_ANSWER = """\
 Here are two heuristics.

@@ -41,8 +41,8 @@ if TYPE_CHECKING:  # pragma: no cover - types only; the imports are deferred at 
     from hdsl.runtime.chromosome import Chromosome
     from hdsl.runtime.config import SimConfig
     from hdsl.runtime.dp import Allocation
-    from hdsl.runtime.llm.generate import GenerateReport
-    from hdsl.runtime.llm.ingest import Outcome as IngestOutcome
+    from hdsl.llm.generate import GenerateReport
+    from hdsl.llm.ingest import Outcome as IngestOutcome
     from hdsl.runtime.render import Trace
     from hdsl.runtime.runconfig import RunConfig
     from hdsl.runtime.sim import Outcome
@@ -414,7 +414,7 @@ def prompt(task: str | None = None, n: int = 5) -> str:
     """The self-contained prompt ``hdslc llm prompt`` prints: the scenario, the
     language reference generated from the checker's own tables, examples, and the
     task (``task`` adds to the standing instructions; ``n`` heuristics asked for)."""
-    from hdsl.runtime.llm.prompt import build_prompt
+    from hdsl.llm.prompt import build_prompt
 
     return build_prompt(task, n)
 
@@ -424,7 +424,7 @@ def ingest(text: str, out_dir: PathLike | None = None, *, source: str = "<api>")
     duplicates of the library and of ``out_dir``, and (with ``out_dir``) write
     each accepted program there with a provenance header. Returns one outcome
     per candidate: ``status`` accepted / rejected / duplicate / ignored."""
-    from hdsl.runtime.llm.ingest import Ingester, Provenance
+    from hdsl.llm.ingest import Ingester, Provenance
 
     ing = Ingester(None if out_dir is None else Path(out_dir), Provenance(source))
     return ing.ingest_text(text, source)
@@ -436,9 +436,9 @@ def generate(base_url: str, model: str, out_dir: PathLike, *, api_key: str | Non
     ``out_dir`` and send each rejected candidate back with its diagnostics, up to
     ``max_repairs`` times (what ``hdslc llm generate`` does). Request failures
     land in ``report.errors``; nothing the model writes is run as Python."""
-    from hdsl.runtime.llm.client import ChatClient, RetryPolicy
-    from hdsl.runtime.llm.generate import generate as _generate
-    from hdsl.runtime.llm.ingest import Ingester, Provenance
+    from hdsl.llm.client import ChatClient, RetryPolicy
+    from hdsl.llm.generate import generate as _generate
+    from hdsl.llm.ingest import Ingester, Provenance
 
     try:
         client = ChatClient(base_url, model, api_key, timeout=timeout, retry=RetryPolicy(retries=1, base_delay=0.5))

@@ -26,7 +26,7 @@ def run(args, ui) -> int:
     text = grammar_text()
     if args.format == "gbnf":
         try:
-            from hdsl.runtime.llm.gbnf import to_gbnf
+            from hdsl.llm.gbnf import to_gbnf
         except ImportError as exc:  # pragma: no cover - shipped together
             raise UsageError(f"GBNF export unavailable: {exc}") from None
         text = to_gbnf(text)

@@ -164,7 +164,7 @@ def run(args: argparse.Namespace, ui: Any) -> int:
 
 
 def _examples(items):
-    from hdsl.runtime.llm.prompt import load_examples
+    from hdsl.llm.prompt import load_examples
 
     try:
         examples = load_examples(items)
@@ -229,7 +229,7 @@ def _counts_line(counts: dict) -> str:
 
 def _n(args) -> int | None:
     """--n, or 5 for the default task; a custom --task without --n leaves the count to the task."""
-    from hdsl.runtime.llm.prompt import DEFAULT_N
+    from hdsl.llm.prompt import DEFAULT_N
 
     if args.n is not None:
         return args.n
@@ -237,7 +237,7 @@ def _n(args) -> int | None:
 
 
 def _prompt(args, ui) -> int:
-    from hdsl.runtime.llm.prompt import build_prompt
+    from hdsl.llm.prompt import build_prompt
 
     examples = _examples(args.examples)
     bad = _check_examples(examples, ui)
@@ -257,7 +257,7 @@ def _prompt(args, ui) -> int:
 
 def _read_response(path: str) -> tuple[str, str, list[str]]:
     """(text, label, warnings). Reads at most a little over the size limit."""
-    from hdsl.runtime.llm.ingest import MAX_RESPONSE_CHARS
+    from hdsl.llm.ingest import MAX_RESPONSE_CHARS
 
     limit = MAX_RESPONSE_CHARS * 4 + 4  # UTF-8: at most 4 bytes a character
     warnings = []
@@ -282,7 +282,7 @@ def _read_response(path: str) -> tuple[str, str, list[str]]:
 
 
 def _ingester(out: str, source: str, model: str | None, extra=(), dry_run: bool = False):
-    from hdsl.runtime.llm.ingest import DedupIndex, Ingester, Provenance
+    from hdsl.llm.ingest import DedupIndex, Ingester, Provenance
 
     out_dir = Path(out)
     if dry_run:  # deduplicate against DIR as usual, write nothing
@@ -298,7 +298,7 @@ def _ingester(out: str, source: str, model: str | None, extra=(), dry_run: bool 
 
 
 def _report_outcomes(ui, outcomes, title: str, extra_json: dict) -> int:
-    from hdsl.runtime.llm.ingest import summarize
+    from hdsl.llm.ingest import summarize
 
     counts = summarize(outcomes)
     if ui.json:
@@ -330,10 +330,10 @@ def _ingest(args, ui) -> int:
 
 
 def _generate(args, ui) -> int:
-    from hdsl.runtime.llm.client import DEFAULT_BASE_URL, ChatClient, RetryPolicy, check_base_url
-    from hdsl.runtime.llm.generate import generate
-    from hdsl.runtime.llm.prompt import build_prompt
-    from hdsl.runtime.llm.runlog import RunLog
+    from hdsl.llm.client import DEFAULT_BASE_URL, ChatClient, RetryPolicy, check_base_url
+    from hdsl.llm.generate import generate
+    from hdsl.llm.prompt import build_prompt
+    from hdsl.llm.runlog import RunLog
 
     base_url = args.base_url or os.environ.get("OPENAI_BASE_URL") or DEFAULT_BASE_URL
     try:
@@ -421,7 +421,7 @@ def _generate(args, ui) -> int:
 
 
 def _screen(args, ui) -> int:
-    from hdsl.runtime.llm.screen import SimulatorUnavailable, build_screen_table, parse_cells, screen_candidates
+    from hdsl.llm.screen import SimulatorUnavailable, build_screen_table, parse_cells, screen_candidates
 
     try:
         cells = parse_cells(args.cells)

@@ -14,8 +14,8 @@ def _classes():
     from hdsl.runtime.config import ConfigError
     from hdsl.runtime.devices import DeviceConfigError
     from hdsl.runtime.dp import ArgumentError, InfeasibleError, TableError
-    from hdsl.runtime.llm.client import ChatError, _Retryable
-    from hdsl.runtime.llm.screen import SimulatorUnavailable
+    from hdsl.llm.client import ChatError, _Retryable
+    from hdsl.llm.screen import SimulatorUnavailable
     from hdsl.runtime.storage import StorageError
     from hdsl.runtime.teams import TeamError
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from hdsl.runtime.llm.fake_server import FakeChatServer
+from hdsl.llm.fake_server import FakeChatServer
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "llm"
 

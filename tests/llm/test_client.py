@@ -7,8 +7,8 @@ import socket
 
 import pytest
 
-from hdsl.runtime.llm.client import ChatClient, ChatError, RetryPolicy, check_base_url, parse_retry_after
-from hdsl.runtime.llm.fake_server import Reply
+from hdsl.llm.client import ChatClient, ChatError, RetryPolicy, check_base_url, parse_retry_after
+from hdsl.llm.fake_server import Reply
 
 
 def _client(server, sleep, **kw):

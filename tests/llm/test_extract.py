@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from hdsl.runtime.llm.extract import classify, extract
+from hdsl.llm.extract import classify, extract
 
 PROG = "heuristic a {\n    seek target\n}"
 

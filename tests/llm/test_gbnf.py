@@ -22,8 +22,8 @@ from hdsl.cli import main
 from hdsl.dsl.formatter import format_module
 from hdsl.dsl.parser import grammar_text, parse
 from hdsl.heuristics import attacker_paths, library_paths
-from hdsl.runtime.llm.ebnf import read_lark
-from hdsl.runtime.llm.gbnf import to_gbnf
+from hdsl.llm.ebnf import read_lark
+from hdsl.llm.gbnf import to_gbnf
 
 # ------------------------------------------------------------------ the matcher
 

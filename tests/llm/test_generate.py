@@ -8,12 +8,12 @@ from pathlib import Path
 import pytest
 
 from hdsl.cli import main
-from hdsl.runtime.llm.client import ChatClient, RetryPolicy
-from hdsl.runtime.llm.fake_server import Reply
-from hdsl.runtime.llm.generate import generate
-from hdsl.runtime.llm.ingest import Ingester, Provenance
-from hdsl.runtime.llm.measure import markdown, measure
-from hdsl.runtime.llm.runlog import RunLog
+from hdsl.llm.client import ChatClient, RetryPolicy
+from hdsl.llm.fake_server import Reply
+from hdsl.llm.generate import generate
+from hdsl.llm.ingest import Ingester, Provenance
+from hdsl.llm.measure import markdown, measure
+from hdsl.llm.runlog import RunLog
 
 GOOD = """Here you go.
 
@@ -212,4 +212,4 @@ def test_measurement_on_recorded_responses_matches_docs(data_dir):
     total = sum(r.candidates for r in rows)
     assert total >= 25 and sum(r.first_accepted for r in rows) < total  # the recorded mistakes are there
     doc = (Path(__file__).resolve().parents[2] / "docs" / "llm.md").read_text()
-    assert table in doc, "docs/llm.md is stale: paste the output of `python -m hdsl.runtime.llm.measure`"
+    assert table in doc, "docs/llm.md is stale: paste the output of `python -m hdsl.llm.measure`"

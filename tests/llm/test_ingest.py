@@ -14,8 +14,8 @@ from hdsl.dsl.checker import check_source
 from hdsl.dsl.formatter import format_module
 from hdsl.dsl.parser import parse
 from hdsl.runtime import storage as storage_mod
-from hdsl.runtime.llm.extract import extract
-from hdsl.runtime.llm.ingest import ACCEPTED, DUPLICATE, REJECTED, Ingester, Provenance, canonical_key, content_hash
+from hdsl.llm.extract import extract
+from hdsl.llm.ingest import ACCEPTED, DUPLICATE, REJECTED, Ingester, Provenance, canonical_key, content_hash
 
 RESPONSES = sorted((Path(__file__).resolve().parents[1] / "data" / "llm" / "responses").glob("*.md"))
 

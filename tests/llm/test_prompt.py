@@ -11,9 +11,9 @@ from hdsl.dsl.checker import check_source
 from hdsl.dsl.ops import BINARY_SIGS, OPS, UNARY_SIGS
 from hdsl.dsl.types import AGENT_FIELDS, CONSTANTS, OBSERVATIONS, SELF_FIELDS, VEC2_FIELDS
 from hdsl.heuristics import PAPER_ORDER, library_paths
-from hdsl.runtime.llm.extract import extract
-from hdsl.runtime.llm.ingest import DUPLICATE, Ingester, Provenance
-from hdsl.runtime.llm.prompt import DEFAULT_EXAMPLES, build_prompt, language_reference
+from hdsl.llm.extract import extract
+from hdsl.llm.ingest import DUPLICATE, Ingester, Provenance
+from hdsl.llm.prompt import DEFAULT_EXAMPLES, build_prompt, language_reference
 
 
 @pytest.fixture(scope="module")
@@ -44,7 +44,7 @@ def test_every_observation_field_constant_and_operator_appears(prompt):
 
 def test_the_grammar_section_covers_every_rule_and_keyword(prompt):
     from hdsl.dsl.parser import _KEYWORDS, grammar_text
-    from hdsl.runtime.llm.ebnf import read_lark
+    from hdsl.llm.ebnf import read_lark
 
     for rule in read_lark(grammar_text()).nonterminals():
         if rule.name != "stmt":

@@ -1,7 +1,7 @@
 """What a model writes is only parsed, checked and compiled as hdsl.
 
 Injection attempts are rejected with located diagnostics; nothing in
-hdsl.runtime.llm evaluates, executes, imports or shells out response text; the
+hdsl.llm evaluates, executes, imports or shells out response text; the
 compiled code of an accepted program carries none of the response's text."""
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from hdsl.cli import main
-from hdsl.runtime.llm.ingest import ACCEPTED, REJECTED, Ingester, Provenance
+from hdsl.llm.ingest import ACCEPTED, REJECTED, Ingester, Provenance
 
 ATTEMPTS = {
     "python import with strings": 'heuristic pwn { let x = __import__("os").system("rm -rf /") seek target }',
@@ -79,7 +79,8 @@ def test_hostile_comments_never_reach_the_compiled_code(tmp_path):
 
 
 def test_the_llm_package_never_evaluates_or_runs_text():
-    src = Path(__file__).resolve().parents[2] / "runtime" / "llm"
+    src = Path(__file__).resolve().parents[2] / "hdsl" / "llm"
+    assert len(list(src.glob("*.py"))) > 5  # the package is where this test reads it
     forbidden = re.compile(r"\beval\(|\bexec\(|__import__|import_module|\bsubprocess\b|os\.system|os\.popen|shell=True|\bpickle\b|(?<![.\w])compile\(")
     for path in sorted(src.glob("*.py")):
         code = "\n".join(line.split("#")[0] for line in path.read_text().splitlines())

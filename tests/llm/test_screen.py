@@ -10,7 +10,7 @@ import pytest
 
 from hdsl.cli import main
 from hdsl.heuristics import PAPER_ORDER
-from hdsl.runtime.llm.screen import SimulatorUnavailable, build_screen_table, parse_cells, screen_candidates
+from hdsl.llm.screen import SimulatorUnavailable, build_screen_table, parse_cells, screen_candidates
 
 GOOD = "heuristic ring_guard {\n    param r: float in 0.1..0.5 = 0.3\n\n    seek target + from_angle(t) * r\n}\n"
 

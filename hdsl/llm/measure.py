@@ -1,6 +1,6 @@
 """Measure the ingest / repair loop on recorded chat responses.
 
-    python -m hdsl.runtime.llm.measure [--data tests/data/llm] [--max-repairs 2] [--json]
+    python -m hdsl.llm.measure [--data tests/data/llm] [--max-repairs 2] [--json]
 
 For each recorded response (``DATA/responses/*.md``), a fake OpenAI-compatible
 server on 127.0.0.1 serves it as the model's first answer, and then serves
@@ -27,10 +27,10 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from hdsl.runtime.llm.client import ChatClient, RetryPolicy
-from hdsl.runtime.llm.fake_server import FakeChatServer, Reply
-from hdsl.runtime.llm.generate import generate
-from hdsl.runtime.llm.ingest import ACCEPTED, DUPLICATE, IGNORED, Ingester, Provenance
+from hdsl.llm.client import ChatClient, RetryPolicy
+from hdsl.llm.fake_server import FakeChatServer, Reply
+from hdsl.llm.generate import generate
+from hdsl.llm.ingest import ACCEPTED, DUPLICATE, IGNORED, Ingester, Provenance
 
 NO_CODE_REPLY = "I'm sorry, I can't fix that one. Could you describe what you need differently?"
 
@@ -124,7 +124,7 @@ def markdown(rows: list[Row]) -> str:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m hdsl.runtime.llm.measure", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m hdsl.llm.measure", description=__doc__.split("\n\n")[0])
     ap.add_argument("--data", type=Path, default=default_data_dir(), help="folder with responses/ and repairs/ (default: the repo's tests/data/llm)")
     ap.add_argument("--max-repairs", type=int, default=2)
     ap.add_argument("--json", action="store_true")

@@ -26,7 +26,7 @@ from hdsl.dsl.diagnostics import Diagnostic, Span, render
 from hdsl.dsl.formatter import format_module, format_program
 from hdsl.dsl.parser import parse
 from hdsl.runtime.storage import atomic_write_bytes
-from hdsl.runtime.llm.extract import Candidate, extract
+from hdsl.llm.extract import Candidate, extract
 
 MAX_RESPONSE_CHARS = 2_000_000  # a chat reply is a few kB; beyond this it is not a reply
 MAX_CANDIDATE_CHARS = 64_000  # a heuristic is a few hundred characters

@@ -15,7 +15,7 @@ from typing import Sequence
 from hdsl.dsl.ops import BINARY_SIGS, CATEGORIES, OPERATOR_EDGES, OPS, UNARY_SIGS
 from hdsl.dsl.parser import grammar_text
 from hdsl.dsl.types import AGENT_FIELDS, CONSTANTS, OBSERVATIONS, SELF_FIELDS, VEC2_FIELDS
-from hdsl.runtime.llm.ebnf import read_lark, to_ebnf
+from hdsl.llm.ebnf import read_lark, to_ebnf
 
 DEFAULT_EXAMPLES = ("chase", "predictive_interception", "zone_defense")
 DEFAULT_N = 5
@@ -224,7 +224,7 @@ def language_reference() -> str:
 
 def _keywords(g) -> list[str]:
     """Every keyword of the grammar: its word-like string literals."""
-    from hdsl.runtime.llm.ebnf import Alt, Lit, Repeat, Seq
+    from hdsl.llm.ebnf import Alt, Lit, Repeat, Seq
 
     words: set[str] = set()
 

@@ -15,10 +15,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Callable
 
-from hdsl.runtime.llm.client import ChatClient, ChatError
-from hdsl.runtime.llm.extract import Candidate
-from hdsl.runtime.llm.ingest import ACCEPTED, DUPLICATE, IGNORED, REJECTED, Ingester, Outcome
-from hdsl.runtime.llm.prompt import SYSTEM_MESSAGE
+from hdsl.llm.client import ChatClient, ChatError
+from hdsl.llm.extract import Candidate
+from hdsl.llm.ingest import ACCEPTED, DUPLICATE, IGNORED, REJECTED, Ingester, Outcome
+from hdsl.llm.prompt import SYSTEM_MESSAGE
 
 
 @dataclass

@@ -17,12 +17,12 @@ candidates), ``fake_server`` (a scripted local server for tests) and
 
 from __future__ import annotations
 
-from hdsl.runtime.llm.client import ChatClient, ChatError, ChatReply, RetryPolicy
-from hdsl.runtime.llm.extract import Candidate, extract
-from hdsl.runtime.llm.gbnf import to_gbnf
-from hdsl.runtime.llm.generate import GenerateReport, Lineage, generate
-from hdsl.runtime.llm.ingest import DedupIndex, Ingester, Outcome, Provenance, canonical_key
-from hdsl.runtime.llm.prompt import build_prompt, language_reference
+from hdsl.llm.client import ChatClient, ChatError, ChatReply, RetryPolicy
+from hdsl.llm.extract import Candidate, extract
+from hdsl.llm.gbnf import to_gbnf
+from hdsl.llm.generate import GenerateReport, Lineage, generate
+from hdsl.llm.ingest import DedupIndex, Ingester, Outcome, Provenance, canonical_key
+from hdsl.llm.prompt import build_prompt, language_reference
 
 __all__ = [
     "Candidate", "ChatClient", "ChatError", "ChatReply", "DedupIndex", "GenerateReport", "Ingester", "Lineage",
