@@ -358,7 +358,8 @@ class Refiner:
         return cls(PROPOSALS[pc.proposal](), pc.population, pc.episodes, pc.prior_k, pc.attribution, pc.refinement, pc.count)
 
     def ask(self, rng: np.random.Generator, state: Stage4State) -> list[Member]:
-        """A Stage 4 round's members: the elites, then the proposal's new chromosomes (state.allocations set)."""
+        """A Stage 4 round's members: the elites, then the proposal's new chromosomes. Needs state.allocations
+        (the round's, from Stage 2); sets state.elites and state.n_new, the proposal's view of the round."""
         cands = list(state.pool.values())
         est = shrunk_rates([c.wins for c in cands], [c.episodes for c in cands]) if cands else []
         n_elite = int(ELITE_FRACTION * self.population)
