@@ -95,6 +95,8 @@ def bad_values(info) -> st.SearchStrategy:
             st.lists(good, min_size=0, max_size=n - 1), st.lists(good, min_size=n + 1, max_size=n + 2),
             st.tuples(*[WORDS] * n).map(list), WORDS,
         )
+    if ann is str:  # a registered name (pipeline.proposal): an unknown one, a near miss, or no string at all
+        return st.one_of(st.sampled_from(["no_such_proposal", "Model", "sample ", ""]), st.integers())
     if origin in (typing.Union, types.UnionType) and str in args:  # a name: an unknown one
         return st.sampled_from(["no_such_attacker", "sinus", "attackers/none.hdsl"])
     raise AssertionError(f"no bad-value strategy for {ann!r}: extend tests/cli/test_bad_settings.py")
