@@ -6,6 +6,13 @@ field of its server) accepts. What the conversion does:
 
 - rules: ``a_b`` becomes ``a-b`` (GBNF names are letters, digits and dashes);
   ``?`` inlining marks and ``-> alias`` names are tree-shaping only and dropped;
+  the names GBNF readers keep for themselves are renamed: ``root`` (llama.cpp's
+  start rule, which the export defines) and ``start`` (llguidance's reader
+  renames ``root`` to ``start``) become ``lark-root`` and ``lark-start``;
+- the start rule must match something: Lark's ``start: program*`` is exported
+  as ``program+``, so a constrained model cannot stop before writing a program
+  (the parser reads an empty file and then reports "file defines no
+  heuristic"); a start rule that can be empty in another way is refused;
 - direct left recursion (``sum: sum "+" term | term``), which a GBNF engine
   cannot run, is rewritten as repetition (``sum ::= term ( "+" term )*``);
   indirect left recursion is refused with a ValueError;
@@ -16,7 +23,9 @@ field of its server) accepts. What the conversion does:
 - whitespace: GBNF has no ``%ignore``, so a separator is inserted between
   every two adjacent tokens: ``ws`` (optional whitespace and comments), or
   ``ws1`` (at least one) where both neighbours could be word characters, so
-  ``let x`` cannot be written ``letx`` and ``a then`` cannot be ``athen``.
+  ``let x`` cannot be written ``letx`` and ``a then`` cannot be ``athen``;
+  after the last program, ``ws-end`` (``ws``, then perhaps a comment with no
+  newline), a single rule so that an engine with a lexer reads it as one token.
 
 The result accepts every program the parser accepts in canonical form (the
 formatter's output), and is deliberately a little stricter elsewhere (e.g.
@@ -38,14 +47,24 @@ _KNOWN_REGEX = {
                '( [0-9]+ ( "." [0-9]* )? | "." [0-9]+ ) ( [eE] [+-]? [0-9]+ )?',
                "lark's (?!\\.) keeps `0..4` from lexing as `0.` `.4`; GBNF explores every split, so only the one that fits survives"),
     "COMMENT": (r"#[^\n]*", '"#" [^\\n]* "\\n"',
-                "a comment ends with its newline (the root also allows an unterminated one at the very end)"),
+                "a comment ends with its newline (ws-end also allows an unterminated one at the very end)"),
 }
 _WORD = re.compile(r"[A-Za-z0-9_]")
 _IMPORTED_WS = {"WS", "WS_INLINE", "NEWLINE"}
 
 
-def _gname(name: str) -> str:
-    return name.replace("_", "-")
+# Rule names GBNF readers keep for themselves: llama.cpp starts at `root`; llguidance's
+# reader renames `root` to `start` and so refuses a grammar that has its own `start`.
+_RESERVED = ("root", "start")
+
+
+def gbnf_name(name: str) -> str:
+    """The GBNF name of a Lark rule or terminal."""
+    out = name.replace("_", "-")
+    return f"lark-{out}" if out in _RESERVED else out
+
+
+_gname = gbnf_name
 
 
 def _gstr(text: str) -> str:
@@ -217,6 +236,16 @@ class _Emitter:
         return f"{_gname(r.name)} ::= " + " | ".join(" ".join(_gstr(i.text) for i in o.items) for o in opts)
 
 
+def _nonempty(r: Rule) -> Rule:
+    """The start rule with a top-level ``x*`` made ``x+``: at least one program."""
+    opts = r.body.options
+    if len(opts) == 1 and len(opts[0].items) == 1:
+        item = opts[0].items[0]
+        if isinstance(item, Repeat) and item.op == "*":
+            return Rule(r.name, Alt((Seq((Repeat(item.item, "+"),)),)), r.inline, r.line)
+    return r
+
+
 def to_gbnf(lark_text: str) -> str:
     """Convert the hdsl Lark grammar to llama.cpp GBNF (see the module docstring)."""
     g = read_lark(lark_text)
@@ -224,10 +253,18 @@ def to_gbnf(lark_text: str) -> str:
     for name in g.ignored:
         if name not in g.rules and name not in _IMPORTED_WS:
             raise ValueError(f"%ignore {name}: unknown terminal")
-    em = _Emitter(g)
     start = g.start
     if start not in g.rules:
         raise ValueError(f"the grammar has no '{start}' rule")
+    names = {n: "the export's own rule" for n in ("root", "ws", "ws1", "ws-end")}
+    for name in g.rules:
+        other = names.setdefault(_gname(name), name)
+        if other != name:
+            raise ValueError(f"rules {other} and {name} would both be GBNF rule {_gname(name)}")
+    g.rules[start] = _nonempty(g.rules[start])
+    em = _Emitter(g)
+    if start in em.facts.nullable:
+        raise ValueError(f"the start rule '{start}' can match the empty string; the export must require a program")
     comment_ignored = [n for n in g.ignored if n in g.rules]
     ws_alts = ["[ \\t\\r\\n]"] + [_gname(n) for n in comment_ignored]
     lines = [
@@ -235,7 +272,7 @@ def to_gbnf(lark_text: str) -> str:
         "# from dsl/grammar.lark by hdsl.runtime.llm.gbnf.to_gbnf. Do not edit: regenerate.",
         "# Whitespace and comments (lark's %ignore) are the explicit rules ws / ws1 between tokens.",
         "",
-        f"root ::= ws {_gname(start)} ws ( \"#\" [^\\n]* )?",
+        f"root ::= ws {_gname(start)} ws-end",
         "",
     ]
     for r in g.nonterminals():
@@ -248,5 +285,8 @@ def to_gbnf(lark_text: str) -> str:
         "# optional / required separation between tokens: whitespace or comments",
         f"ws ::= ( {' | '.join(ws_alts)} )*",
         f"ws1 ::= ( {' | '.join(ws_alts)} )+",
+        "# after the last program: a comment may also end the file without its newline. One rule, not",
+        "# `ws ( \"#\" [^\\n]* )?`, so that an engine that lexes (llguidance) reads it as one token",
+        "ws-end ::= ws ( \"#\" [^\\n]* )?",
     ]
     return "\n".join(lines) + "\n"

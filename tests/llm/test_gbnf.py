@@ -23,7 +23,7 @@ from hdsl.dsl.formatter import format_module
 from hdsl.dsl.parser import grammar_text, parse
 from hdsl.heuristics import attacker_paths, library_paths
 from hdsl.runtime.llm.ebnf import read_lark
-from hdsl.runtime.llm.gbnf import to_gbnf
+from hdsl.runtime.llm.gbnf import gbnf_name, to_gbnf
 
 # ------------------------------------------------------------------ the matcher
 
@@ -222,8 +222,9 @@ def test_every_grammar_rule_and_terminal_has_a_gbnf_rule():
     g = read_lark(grammar_text())
     rules = parse_gbnf(gbnf_text())
     for name in g.rules:
-        assert name.replace("_", "-") in rules, name
-    assert {"root", "ws", "ws1"} <= set(rules)
+        assert gbnf_name(name) in rules, name
+    assert {"root", "ws", "ws1", "ws-end"} <= set(rules)
+    assert "start" not in rules  # llguidance's GBNF reader keeps `start` for itself (it renames root to it)
     for name, node in rules.items():  # every reference resolves
         for ref in re.findall(r"\('ref', '([^']+)'\)", repr(node)):
             assert ref in rules, f"{name} refers to undefined {ref}"
@@ -287,9 +288,11 @@ GOOD = [
     "heuristic a {\n  let x = if t > 1.0 then 2 else -3 # c\n  move vec(x, x)\n}\n",
     "heuristic a { param k: float in -1.5..2e-3 = 0.0 steer 0.5, -1 }",
     "heuristic a { seek target } # unterminated comment at the end",
-    "",
+    "heuristic a { seek target }\n#",
 ]
 BAD = [
+    "",  # the parser reads it (and reports "file defines no heuristic"); a constrained model must write a program
+    "  # only a comment\n",
     "heuristic a { let x = 1 }",  # no output
     "heuristic a { seek target",  # unclosed
     "heuristic a { seek np.linalg.norm(target) }",  # a call on a field
@@ -376,6 +379,29 @@ def test_direct_left_recursion_becomes_repetition():
     assert 's ::= t ( ws "+" ws t )*' in out
     m = Matcher(parse_gbnf(out))
     assert m.accepts("1 + 1+1") and not m.accepts("1 +") and not m.accepts("+1")
+
+
+def test_reserved_rule_names_are_renamed():
+    out = to_gbnf('start: root+\nroot: "r" | start_x\nstart_x: "x"\n')
+    rules = parse_gbnf(out)
+    assert {"root", "lark-start", "lark-root", "start-x"} <= set(rules) and "start" not in rules
+    assert rules["root"][1][0][1][1] == ("ref", "lark-start")  # llama.cpp's root still starts at the Lark start rule
+    m = Matcher(parse_gbnf(out))
+    assert m.accepts("r x") and m.accepts("x") and not m.accepts("")
+
+
+def test_two_rules_with_one_gbnf_name_are_refused():
+    with pytest.raises(ValueError, match="lark-start"):
+        to_gbnf('start: lark_start\nlark_start: "a"\n')
+    with pytest.raises(ValueError, match="own rule"):
+        to_gbnf('start: ws_end\nws_end: "a"\n')
+
+
+def test_the_start_rule_must_match_something():
+    m = Matcher(parse_gbnf(to_gbnf('start: a*\na: "a"\n')))
+    assert m.accepts("a a") and not m.accepts("") and not m.accepts(" ")
+    with pytest.raises(ValueError, match="empty string"):
+        to_gbnf('start: a?\na: "a"\n')
 
 
 def test_cli_grammar_gbnf_prints_it(capsys):
