@@ -156,6 +156,14 @@ class _Emitter:
                     skip_sep = True
                     prev = None
                     continue
+                if prev is not None and not skip_sep and item.op != "+" and idx + 1 < len(items):
+                    absent, present = self.sep(prev, items[idx + 1]), self.sep(ends, items[idx + 1])
+                    if absent != present:
+                        # `"{" decl* output`: ws1 before output after a decl, but only ws right after "{"
+                        parts.append(self.repeat(item, prev, trailing=present, absent=absent))
+                        skip_sep = True
+                        prev = None
+                        continue
                 parts.append(self.repeat(item, None if skip_sep else prev))
                 skip_sep = False
                 if item.op == "+" or prev is None:
@@ -170,18 +178,21 @@ class _Emitter:
             prev = self.facts.end(item)
         return " ".join(parts) if parts else '""'
 
-    def repeat(self, r: Repeat, prev: bool | None, trailing: str = "") -> str:
+    def repeat(self, r: Repeat, prev: bool | None, trailing: str = "", absent: str = "") -> str:
+        """absent: with trailing, the separator to write instead when the item is left out."""
         inner_items = r.item.items if isinstance(r.item, Seq) else (r.item,)
         first_sep = "" if prev is None else self.sep(prev, r.item) + " "
         trail = f" {trailing}" if trailing else ""
         body = self.seq(inner_items)
         if r.op == "?":
-            return f"( {first_sep}{body}{trail} )?"
+            return f"( {first_sep}{body}{trail} | {absent} )" if absent else f"( {first_sep}{body}{trail} )?"
         again = self.sep(self.facts.end(r.item), r.item)
         if r.op == "*" and not trail and first_sep.strip() == again:
             return f"( {again} {body} )*"  # the same separator before every repetition
         once = f"{first_sep}{body} ( {again} {body} )*"
-        return f"( {once}{trail} )?" if r.op == "*" else once + trail
+        if r.op == "*":
+            return f"( {once}{trail} | {absent} )" if absent else f"( {once}{trail} )?"
+        return once + trail
 
     def atom(self, n: Node) -> str:
         if isinstance(n, Lit):

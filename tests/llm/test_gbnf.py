@@ -289,6 +289,8 @@ GOOD = [
     "heuristic a { param k: float in -1.5..2e-3 = 0.0 steer 0.5, -1 }",
     "heuristic a { seek target } # unterminated comment at the end",
     "heuristic a { seek target }\n#",
+    "heuristic a {seek target}",  # no decl: no space needed after `{`
+    "attacker b{move vec(0, 0)}",
 ]
 BAD = [
     "",  # the parser reads it (and reports "file defines no heuristic"); a constrained model must write a program
@@ -379,6 +381,13 @@ def test_direct_left_recursion_becomes_repetition():
     assert 's ::= t ( ws "+" ws t )*' in out
     m = Matcher(parse_gbnf(out))
     assert m.accepts("1 + 1+1") and not m.accepts("1 +") and not m.accepts("+1")
+
+
+def test_the_separator_after_a_left_out_item_is_the_one_its_neighbours_need():
+    out = to_gbnf('start: p+\np: "{" d* "x" "}"\nd: "y"\n')
+    m = Matcher(parse_gbnf(out))
+    assert m.accepts("{x}") and m.accepts("{ y y x }") and m.accepts("{y x}")
+    assert not m.accepts("{yx}") and not m.accepts("{y yx}")
 
 
 def test_reserved_rule_names_are_renamed():

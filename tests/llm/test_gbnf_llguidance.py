@@ -175,6 +175,8 @@ GOOD = [
     "heuristic a {\n  let x = if t >= 1.0 then 2 else -3 # c\n  move vec(x, x)\n}\n",
     "heuristic a { seek target } # a comment ending the file without a newline",
     "heuristic a { seek target }\n#",
+    "heuristic a {seek target}",
+    "attacker b{move vec(0, 0)}",
 ]
 
 
@@ -208,7 +210,7 @@ def test_the_recorded_replies_hold_both_kinds():
     assert verdicts == {True, False} and len(BLOCKS) >= 20
 
 
-@pytest.mark.parametrize("name", ["every_form.hdsl", "precedence.hdsl"])
+@pytest.mark.parametrize("name", ["every_form.hdsl", "layout.hdsl", "precedence.hdsl"])
 def test_the_golden_files_are_accepted(name):
     text = (DATA / "dsl" / "golden" / name).read_text(encoding="utf-8")
     assert not parse(text, name)[1]
