@@ -1,4 +1,4 @@
-"""hdslc grammar: print the grammar (Lark, or llama.cpp GBNF for constrained decoding)."""
+"""hdslc grammar: print the grammar (Lark, or GBNF for constrained decoding: llama.cpp, llguidance)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from hdsl.cli._common import EXIT_OK, UsageError
 EXAMPLES = """\
 examples:
   hdslc grammar                      the Lark grammar the parser uses
-  hdslc grammar --format gbnf > hdsl.gbnf   for llama.cpp grammar-constrained decoding
+  hdslc grammar --format gbnf > hdsl.gbnf   GBNF for grammar-constrained decoding (llama.cpp, llguidance)
 """
 
 
