@@ -516,6 +516,10 @@ class NumpySim:
         lo, hi = cfg.red_spawn_radius
         bearing = TWO_PI * u_red[..., 0]
         radius = lo + (hi - lo) * u_red[..., 1]
+        if cfg.red_ring_reds is not None:  # the ring widens as sqrt(present / red_ring_reds) beyond that many reds
+            n_present = np.sum(np.maximum(group_sizes, 0), axis=1).astype(np.float32)  # (E,)
+            widen = np.sqrt(np.maximum(n_present / f32(cfg.red_ring_reds), f32(1)))
+            radius = (radius * widen[:, None]).astype(np.float32)
         rpos = (target + radius[..., None] * _from_angle(bearing)).astype(np.float32)
         present = np.arange(r)[None, :] < np.sum(np.maximum(group_sizes, 0), axis=1)[:, None]
         group, _, _ = assign_red_groups(np.where(present, bearing, f32(4 * math.pi)), group_sizes)
@@ -583,23 +587,37 @@ class NumpySim:
         rp, rh, rv = apply_action(turn, accel, s["rp"], s["rh"], s["rv"], cfg.red_min_speed, cfg.red_max_speed,
                                   cfg.red_turn_rate, dt)
         ba, ra = s["ba"], s["ra"]
+        before = (s["bp"], s["rp"])  # every agent's position before the move (the swept test's start)
         s["bp"] = np.where(ba[..., None], bp, s["bp"])
         s["bh"] = np.where(ba, bh, s["bh"])
         s["bv"] = np.where(ba, bv, s["bv"])
         s["rp"] = np.where(ra[..., None], rp, s["rp"])
         s["rh"] = np.where(ra, rh, s["rh"])
         s["rv"] = np.where(ra, rv, s["rv"])
-        self._collide(s)
+        self._collide(s, before)
 
-    def _collide(self, s):
+    def _collide(self, s, before=None):
+        """Blue-red contacts, then strikes on the target (collision_order says which first).
+
+        before: (blue, red) positions before this step's move; with collision_test
+        "swept" the blue-red test is at each pair's closest approach over the step."""
         cfg = self.config
         pair = f32(cfg.blue_radius + cfg.red_radius)
         strike = f32(cfg.red_radius + cfg.target_radius)
         target = np.asarray(cfg.target, np.float32)
         ba, ra = s["ba"], s["ra"]
 
+        swept = cfg.collision_test == "swept" and before is not None
+
         def intercepts(red_alive):
-            d = s["bp"][:, :, None, :] - s["rp"][:, None, :, :]
+            d = s["bp"][:, :, None, :] - s["rp"][:, None, :, :]  # (E, N, R, 2)
+            if swept:  # closest approach of the pair's relative motion d0 -> d over the step
+                d0 = before[0][:, :, None, :] - before[1][:, None, :, :]
+                dd = d - d0
+                den = dd[..., 0] * dd[..., 0] + dd[..., 1] * dd[..., 1]
+                num = -(d0[..., 0] * dd[..., 0] + d0[..., 1] * dd[..., 1])
+                u = np.clip(num / np.maximum(den, f32(1e-12)), f32(0), f32(1))
+                d = d0 + u[..., None] * dd
             hit = ((d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1]) <= pair * pair) & ba[:, :, None] & red_alive[:, None, :]
             return hit.any(axis=2), hit.any(axis=1)
 

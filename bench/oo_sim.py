@@ -368,6 +368,9 @@ class Engagement:
         lo, hi = config.red_spawn_radius
         bearing = (f32(_TWO_PI) * u[:, 0]).astype(np.float32)
         radius = lo + (hi - lo) * u[:, 1]
+        if config.red_ring_reds is not None:  # the ring widens as sqrt(present / red_ring_reds) beyond that many reds
+            n_present = np.sum(np.maximum(c["group_sizes"], 0)).astype(np.float32)
+            radius = radius * np.sqrt(np.maximum(n_present / f32(config.red_ring_reds), f32(1)))
         pos = target + radius[:, None] * np.stack([np.cos(bearing), np.sin(bearing)], axis=-1)
         heading = _wrap_array((bearing + f32(math.pi)).astype(np.float32))
         speed = config.red_min_speed + (config.red_max_speed - config.red_min_speed) * u[:, 2]
@@ -464,17 +467,24 @@ class Engagement:
         blue_actions = self._actions("blue")
         red_actions = self._actions("red")
         self.turn_margin = self.near = math.inf
+        before = (np.array([b.pos for b in self.blues], np.float32).reshape(-1, 2),
+                  np.array([r.pos for r in self.reds], np.float32).reshape(-1, 2))  # positions before the move
         for drone, a in zip(self.blues + self.reds, blue_actions + red_actions):
             if a is not None:
                 drone.move(a[0], a[1], cfg.dt)
                 self.turn_margin = min(self.turn_margin, a[2])
                 self.near = min(self.near, a[3])
-        self._collide()
+        self._collide(before)
         self.t += 1
         self.cause = self._end_cause()
         self.done = self.cause != RUNNING
 
-    def _collide(self) -> None:
+    def _collide(self, before=None) -> None:
+        """Blue-red contacts and strikes on the target, at the positions after the move.
+
+        before: (blue, red) positions before this step's move; with collision_test
+        "swept" a blue-red pair is tested at its closest approach over the step
+        (both moving in a straight line), and `margin` is taken from that distance."""
         cfg = self.config
         pair = f32(cfg.blue_radius + cfg.red_radius)
         strike = f32(cfg.red_radius + cfg.target_radius)
@@ -483,10 +493,18 @@ class Engagement:
         red_alive = np.array([r.alive for r in self.reds], bool)
         bpos = np.array([b.pos for b in self.blues], np.float32).reshape(-1, 2)
         rpos = np.array([r.pos for r in self.reds], np.float32).reshape(-1, 2)
+        swept = cfg.collision_test == "swept" and before is not None
 
         def intercepts(red_alive):
             nonlocal margin
             d = bpos[:, None, :] - rpos[None, :, :]
+            if swept:  # closest approach of the pair's relative motion d0 -> d over the step
+                d0 = before[0][:, None, :] - before[1][None, :, :]
+                dd = d - d0
+                den = dd[..., 0] * dd[..., 0] + dd[..., 1] * dd[..., 1]
+                num = -(d0[..., 0] * dd[..., 0] + d0[..., 1] * dd[..., 1])
+                u = np.clip(num / np.maximum(den, f32(1e-12)), f32(0), f32(1))
+                d = d0 + u[..., None] * dd
             d2 = d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1]
             live = blue_alive[:, None] & red_alive[None, :]
             if live.any():
