@@ -13,7 +13,9 @@ draws. No interpreter, no DSL, no JAX: each of the 11 shipped heuristics
 The model is the one runtime/sim.py implements: the dot/cross controller
 (SEEK / MOVE), the paper's dynamics (new heading and speed, then the position
 with them), simultaneous symmetric blue-red collisions then target strikes
-(`collision_order = "intercept_first"`, the default), termination by priority
+(`collision_order = "intercept_first"`, the default; a blue-red contact at the
+end of the step, or with `collision_test = "swept"` at the pair's closest
+approach during it), termination by priority
 TARGET_HIT > REDS_DESTROYED > BLUES_DESTROYED > TIMEOUT, and the allocation
 rule (reds sorted by bearing, cut into runs of the group sizes).
 
@@ -488,6 +490,9 @@ def random_launch(rng: np.random.Generator, chromosome, config) -> Launch:
     bearing = rng.uniform(0.0, TWO_PI, n_reds)
     lo, hi = config.red_spawn_radius
     radius = rng.uniform(lo, hi, n_reds)
+    if config.red_ring_reds is not None:  # the ring widens as sqrt(present / red_ring_reds) beyond that many reds
+        n_present = float(np.sum(np.maximum(c["group_sizes"], 0)))
+        radius = radius * math.sqrt(max(n_present / config.red_ring_reds, 1.0))
     red_xy = np.stack([tx + radius * np.cos(bearing), ty + radius * np.sin(bearing)], axis=1)
     present = np.arange(n_reds) < np.sum(np.maximum(c["group_sizes"], 0))
     group, slot, size = allocate(np.where(present, bearing, 4 * math.pi).tolist(), c["group_sizes"])
@@ -560,6 +565,10 @@ class Engagement:
             else:
                 intents.append(None)
         self.last_intents = intents
+        swept = cfg.collision_test == "swept"
+        if swept:  # where every agent was before the move
+            b_from = [(b.x, b.y) for b in self.blues]
+            r_from = [(r.x, r.y) for r in self.reds]
         for agent, (turn, accel) in actions:
             move(agent, turn, accel, dt)
         # collisions: simultaneous and symmetric, then strikes on the target
@@ -569,7 +578,16 @@ class Engagement:
             if not b.alive:
                 continue
             for r in self.reds:
-                if r.alive and (b.x - r.x) ** 2 + (b.y - r.y) ** 2 <= reach2:
+                if not r.alive:
+                    continue
+                dx, dy = b.x - r.x, b.y - r.y
+                if swept:  # the pair's closest approach over the step, both flying straight
+                    x0 = b_from[b.index][0] - r_from[r.index][0]
+                    y0 = b_from[b.index][1] - r_from[r.index][1]
+                    ex, ey = dx - x0, dy - y0
+                    u = min(max(-(x0 * ex + y0 * ey) / max(ex * ex + ey * ey, 1e-12), 0.0), 1.0)
+                    dx, dy = x0 + u * ex, y0 + u * ey
+                if dx * dx + dy * dy <= reach2:
                     hit_blues.add(b.index)
                     hit_reds.add(r.index)
         for i in hit_blues:
