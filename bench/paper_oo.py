@@ -566,30 +566,12 @@ class Engagement:
                 intents.append(None)
         self.last_intents = intents
         swept = cfg.collision_test == "swept"
-        if swept:  # where every agent was before the move
-            b_from = [(b.x, b.y) for b in self.blues]
-            r_from = [(r.x, r.y) for r in self.reds]
+        # where every agent was before the move (the swept test's start)
+        before = ([(b.x, b.y) for b in self.blues], [(r.x, r.y) for r in self.reds]) if swept else None
         for agent, (turn, accel) in actions:
             move(agent, turn, accel, dt)
         # collisions: simultaneous and symmetric, then strikes on the target
-        reach2 = (cfg.blue_radius + cfg.red_radius) ** 2
-        hit_blues, hit_reds = set(), set()
-        for b in self.blues:
-            if not b.alive:
-                continue
-            for r in self.reds:
-                if not r.alive:
-                    continue
-                dx, dy = b.x - r.x, b.y - r.y
-                if swept:  # the pair's closest approach over the step, both flying straight
-                    x0 = b_from[b.index][0] - r_from[r.index][0]
-                    y0 = b_from[b.index][1] - r_from[r.index][1]
-                    ex, ey = dx - x0, dy - y0
-                    u = min(max(-(x0 * ex + y0 * ey) / max(ex * ex + ey * ey, 1e-12), 0.0), 1.0)
-                    dx, dy = x0 + u * ex, y0 + u * ey
-                if dx * dx + dy * dy <= reach2:
-                    hit_blues.add(b.index)
-                    hit_reds.add(r.index)
+        hit_blues, hit_reds = self.contacts(before)
         for i in hit_blues:
             self.blues[i].alive = False
         for j in hit_reds:
@@ -614,6 +596,32 @@ class Engagement:
         elif self.t >= cfg.t_max:
             self.cause = TIMEOUT
         self.done = self.cause != RUNNING
+
+    def contacts(self, before=None):
+        """(indices of the blues hit, of the reds hit): every living blue-red pair within
+        blue_radius + red_radius at the agents' positions now, or, with before = (blue
+        (x, y) list, red (x, y) list) from before the move, at the pair's closest
+        approach over the step, both flying straight (collision_test = "swept")."""
+        cfg = self.config
+        reach2 = (cfg.blue_radius + cfg.red_radius) ** 2
+        hit_blues, hit_reds = set(), set()
+        for b in self.blues:
+            if not b.alive:
+                continue
+            for r in self.reds:
+                if not r.alive:
+                    continue
+                dx, dy = b.x - r.x, b.y - r.y
+                if before is not None:  # the pair's closest approach over the step
+                    x0 = before[0][b.index][0] - before[1][r.index][0]
+                    y0 = before[0][b.index][1] - before[1][r.index][1]
+                    ex, ey = dx - x0, dy - y0
+                    u = min(max(-(x0 * ex + y0 * ey) / max(ex * ex + ey * ey, 1e-12), 0.0), 1.0)
+                    dx, dy = x0 + u * ex, y0 + u * ey
+                if dx * dx + dy * dy <= reach2:
+                    hit_blues.add(b.index)
+                    hit_reds.add(r.index)
+        return hit_blues, hit_reds
 
     def run(self):
         while not self.done:
