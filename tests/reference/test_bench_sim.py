@@ -4,16 +4,18 @@ processes and every one is run once, with the same model as the one-core run."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from hdsl.runtime.config import SimConfig
 
 from .conftest import load_bench
 
 
-def test_numpy_all_cores_runs_every_episode_once(library):
+@pytest.mark.parametrize("scenario", ["wide-ring", "dense-ring"])
+def test_numpy_all_cores_runs_every_episode_once(library, scenario):
     bench = load_bench("sim")
     blue, _ = library
-    config = SimConfig()
+    config = SimConfig(scenario=scenario)
     pop = bench.random_chromosomes(blue, 2, 3, 4, 0, config.n_warehouses)
     pool = bench.NumpyPool(2)
     try:

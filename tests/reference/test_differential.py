@@ -44,6 +44,8 @@ from hdsl.runtime import chromosome as C
 from hdsl.runtime import sim
 from hdsl.runtime.config import SimConfig
 
+from .conftest import contact_trials, jax_contacts
+
 # one-step (teacher-forced) tolerances: a single step's rounding
 STEP_POS, STEP_HEADING, STEP_SPEED = 1e-5, 1e-4, 1e-6
 
@@ -243,6 +245,10 @@ def summarise(name, reports):
 # ---------------------------------------------------------------- cases
 
 CONFIG = SimConfig()
+# The scenarios checked: the default (wide-ring: swept contacts, the widening ring) and
+# dense-ring (contacts sampled at the end of each step), which the older runs used.
+CONFIGS = {"wide-ring": SimConfig(scenario="wide-ring"), "dense-ring": SimConfig(scenario="dense-ring")}
+assert CONFIGS["wide-ring"] == CONFIG
 # (reds, blues, episodes, seed, squads): squads = (squad of each blue, group sizes) or None (one sub-team)
 # The two 5x8 cases share one compiled shape (two sub-teams): all reds to six blues
 # while two face none (empty allocated sets), and an even split into two sectors.
@@ -252,6 +258,9 @@ DEFAULT_CASES = [
     (5, 8, 3, 13, ((0, 0, 0, 0, 0, 0, 1, 1), (5, 0))),
     (5, 8, 3, 14, ((0, 1, 0, 1, 0, 1, 0, 1), (2, 3))),
 ]
+# every case on the default scenario; two of them (one compiled shape each) on dense-ring too
+SCENARIO_CASES = [("wide-ring", c) for c in DEFAULT_CASES] + [("dense-ring", DEFAULT_CASES[1]),
+                                                              ("dense-ring", DEFAULT_CASES[3])]
 
 
 def run_case(oo_sim, library, config, reds, blues, n, seed, squads):
@@ -270,24 +279,29 @@ def run_case(oo_sim, library, config, reds, blues, n, seed, squads):
 _CACHE: dict = {}
 
 
-@pytest.fixture(scope="module", params=DEFAULT_CASES, ids=lambda c: f"{c[0]}x{c[1]}" + (f"-groups{c[4][1]}".replace(" ", "") if c[4] else ""))
+def _case_id(sc) -> str:
+    scenario, c = sc
+    return f"{scenario}-{c[0]}x{c[1]}" + (f"-groups{c[4][1]}".replace(" ", "") if c[4] else "")
+
+
+@pytest.fixture(scope="module", params=SCENARIO_CASES, ids=_case_id)
 def case(request, oo_sim, library):
-    c = request.param
-    if c not in _CACHE:
-        _CACHE[c] = run_case(oo_sim, library, CONFIG, *c)
-    return c, _CACHE[c]
+    scenario, c = request.param
+    if request.param not in _CACHE:
+        _CACHE[request.param] = run_case(oo_sim, library, CONFIGS[scenario], *c)
+    return scenario, c, _CACHE[request.param]
 
 
 def test_oo_simulator_matches_jax(case):
-    (reds, blues, n, _, _), (_, _, reports, _) = case
-    resyncs, steps = summarise(f"{reds}x{blues}", reports)
+    scenario, (reds, blues, n, _, _), (_, _, reports, _) = case
+    resyncs, steps = summarise(f"{scenario} {reds}x{blues}", reports)
     assert resyncs <= max(1, steps // 50), f"{resyncs} resynchronisations in {steps} steps"
 
 
 def test_numpy_simulator_replays_the_jax_episodes(case, numpy_sim):
     """The hand-vectorised NumPy simulator, fed the JAX draws, replays the same episodes."""
-    (reds, blues, n, _, _), (pop, keys, reports, trajs) = case
-    out, history = numpy_sim.NumpySim(CONFIG).run(pop, keys=keys, rng="jax", record=True)
+    scenario, (reds, blues, n, _, _), (pop, keys, reports, trajs) = case
+    out, history = numpy_sim.NumpySim(CONFIGS[scenario]).run(pop, keys=keys, rng="jax", record=True)
     diverged = 0
     for e in range(n):
         want, end = jax_outcome(trajs[e])
@@ -302,7 +316,7 @@ def test_numpy_simulator_replays_the_jax_episodes(case, numpy_sim):
                 break
         if div is not None:
             diverged += 1
-            print(f"{reds}x{blues} episode {e}: NumPy free run diverges at {div}")
+            print(f"{scenario} {reds}x{blues} episode {e}: NumPy free run diverges at {div}")
             continue
         got = dict(win=bool(out.win[e]), steps=int(out.steps[e]), cause=int(out.cause[e]),
                    reds_destroyed=int(out.reds_destroyed[e]), blues_lost=int(out.blues_lost[e]))
@@ -355,6 +369,91 @@ def test_cached_draws_are_the_interpreters_draws(oo_sim, library):
     for x, y in zip(a, b):
         for k, v in oo_dict(x).items():
             np.testing.assert_array_equal(v, oo_dict(y)[k])
+
+
+# ---------------------------------------------------------------- the launch ring and the collision test
+
+
+@pytest.mark.parametrize("scenario", list(CONFIGS))
+@pytest.mark.parametrize("reds,group_sizes", [(25, (25,)), (25, (3, 5)), (12, (12,))],
+                         ids=["25-present", "25-padded-to-8", "12-present"])
+def test_launch_ring_matches_jax(oo_sim, numpy_sim, library, scenario, reds, group_sizes):
+    """The reds' launch of both reference simulators is sim.reset's, on the ring that
+    widens with the swarm (red_ring_reds) as on the fixed one: a swarm of R present
+    reds beyond red_ring_reds launches sqrt(R / red_ring_reds) farther out."""
+    config = CONFIGS[scenario]
+    blue, red = library
+    n_blues, n = 3, 4
+    pop = population(blue, reds, n_blues, n, 61, config, group_sizes=group_sizes)
+    keys = sim.episode_keys(jax.random.key(62), n)
+    f = {k: np.asarray(getattr(pop, k)) for k in ("hid", "warehouse", "igenes", "fgenes", "squad", "group_sizes")}
+    s = numpy_sim.NumpySim(config).launch(f["hid"], f["warehouse"], f["igenes"], f["fgenes"], f["squad"],
+                                          f["group_sizes"], numpy_sim.jax_draws(keys, reds, n_blues))
+    classes = oo_sim.policy_classes(blue), oo_sim.policy_classes(red)
+    present = sum(group_sizes)
+    widen = math.sqrt(max(present / config.red_ring_reds, 1.0)) if config.red_ring_reds else 1.0
+    if scenario == "wide-ring" and present > config.red_ring_reds:
+        assert widen > 1.09  # the case does exercise the widening
+    lo, hi = config.red_spawn_radius
+    for e in range(n):
+        chrom = C.take(pop, e)
+        want = jax_dict(sim.reset(keys[e], chrom, sim.Tables(blue, red), config))
+        snap = oo_sim.Engagement(keys[e], chrom, blue, red, config, blue_classes=classes[0],
+                                 red_classes=classes[1]).snapshot()
+        bad = mismatch(oo_dict(snap), want, (1e-6, 1e-6, 1e-7))
+        assert bad is None, f"OO launch, episode {e}: {bad}"
+        row = dict(bp=s["bp"][e], bh=s["bh"][e], bv=s["bv"][e], ba=s["ba"][e], rp=s["rp"][e], rh=s["rh"][e],
+                   rv=s["rv"][e], ra=s["ra"][e])
+        bad = mismatch(np_dict(row), want, (1e-6, 1e-6, 1e-7))
+        assert bad is None, f"NumPy launch, episode {e}: {bad}"
+        dist = np.hypot(*(want["red_pos"][want["red_alive"]] - np.asarray(config.target)).T)
+        assert dist.size == present
+        assert np.all(dist >= lo * widen - 1e-5) and np.all(dist <= hi * widen + 1e-5), (dist, widen)
+
+
+@pytest.mark.parametrize("scenario", list(CONFIGS))
+def test_collisions_match_jax(oo_sim, numpy_sim, library, scenario):
+    """The blue-red test of both reference simulators against runtime/sim.py's
+    resolve_collisions, on random pre- and post-move positions where pairs come near:
+    the same agents die (wide-ring: at the pair's closest approach over the step;
+    dense-ring: at the end of the step), and the OO simulator's `margin` is the
+    relative distance to the reach threshold at that test point."""
+    config = CONFIGS[scenario]
+    blue, red = library
+    n_blues, n_reds = 4, 5
+    tr = contact_trials(config, n_blues, n_reds, 400, seed=71)
+    E = len(tr.ba)
+    chrom = C.take(population(blue, n_reds, n_blues, 1, 72, config), 0)
+    jb, jr, jk = jax_contacts(library, config, chrom, tr)
+
+    # bench/numpy_sim.py
+    s = dict(bp=tr.b_to.copy(), rp=tr.r_to.copy(), ba=tr.ba.copy(), ra=tr.ra.copy(), target_alive=np.ones(E, bool),
+             reds_destroyed=np.zeros(E, np.int32))
+    numpy_sim.NumpySim(config)._collide(s, (tr.b_from, tr.r_from))
+
+    # bench/oo_sim.py
+    ep = oo_sim.Engagement(jax.random.key(73), chrom, blue, red, config)
+    tx, ty = config.target
+    strike = float(np.float32(config.red_radius + config.target_radius))
+    for e in range(E):
+        for team, pos, alive in ((ep.blues, tr.b_to[e], tr.ba[e]), (ep.reds, tr.r_to[e], tr.ra[e])):
+            for i, d in enumerate(team):
+                d.pos, d.alive = pos[i].copy(), bool(alive[i])
+        ep.target_alive, ep.reds_destroyed = True, 0
+        ep._collide((tr.b_from[e], tr.r_from[e]))
+        oo_b = np.array([d.alive for d in ep.blues])
+        oo_r = np.array([d.alive for d in ep.reds])
+        # margin: the blue-red pairs' relative distance to the threshold, or a live red's to the strike reach
+        r_live = tr.ra[e] & ~tr.red_hit[e]
+        s2 = ((tr.r_to[e, :, 0] - tx) ** 2 + (tr.r_to[e, :, 1] - ty) ** 2)[r_live]
+        margin = min(tr.rel[e], float(np.min(np.abs(s2 - strike * strike) / (strike * strike), initial=np.inf)))
+        assert ep.margin == pytest.approx(margin, rel=1e-3, abs=1e-4), e
+        if not tr.clear[e]:
+            continue
+        want_b, want_r = tr.ba[e] & ~tr.blue_hit[e], tr.ra[e] & ~tr.red_hit[e]
+        for name, (b, r) in (("JAX", (jb[e], jr[e])), ("NumPy", (s["ba"][e], s["ra"][e])), ("OO", (oo_b, oo_r))):
+            assert np.array_equal(b, want_b) and np.array_equal(r, want_r), (name, e)
+        assert jk[e] == s["reds_destroyed"][e] == ep.reds_destroyed == tr.red_hit[e].sum()
 
 
 # ---------------------------------------------------------------- longer sweeps

@@ -25,7 +25,7 @@ from hdsl.runtime import sim
 from hdsl.runtime.chromosome import Chromosome
 from hdsl.runtime.config import SimConfig
 
-from .conftest import load_bench
+from .conftest import contact_trials, jax_contacts, load_bench
 
 
 @pytest.fixture(scope="module")
@@ -67,11 +67,16 @@ def test_classes_follow_the_table_order(paper_oo, library):
         assert cls.INT_PARAMS == ints and tuple((n, lo, hi) for n, lo, hi in cls.FLOAT_PARAMS) == floats, name
 
 
-@pytest.mark.parametrize("seed,shape,squads", [(0, (5, 11), 1), (1, (10, 15), 1), (2, (6, 11), 2), (3, (3, 4), 1)])
-def test_same_decisions_as_the_compiled_table(paper_oo, library, seed, shape, squads):
+# the default scenario (wide-ring) on every shape; dense-ring (contacts sampled at the end of
+# each step) on the cheapest, so both collision tests are held to runtime/sim.py
+@pytest.mark.parametrize("seed,shape,squads,scenario", [
+    (0, (5, 11), 1, "wide-ring"), (1, (10, 15), 1, "wide-ring"), (2, (6, 11), 2, "wide-ring"), (3, (3, 4), 1, "wide-ring"),
+    (3, (3, 4), 1, "dense-ring"),
+])
+def test_same_decisions_as_the_compiled_table(paper_oo, library, seed, shape, squads, scenario):
     blue, red = library
     tables = sim.Tables(blue, red)
-    config = SimConfig()
+    config = SimConfig(scenario=scenario)
     n_reds, n_blues = shape
     chrom = _team(blue, n_reds, n_blues, seed, squads)
     key = jax.random.key(100 + seed)
@@ -87,11 +92,15 @@ def test_same_decisions_as_the_compiled_table(paper_oo, library, seed, shape, sq
                       s.attackers.fgenes)
         return bi, ri, sim._step(keys, s, chrom, tables, config)
 
-    compared = 0
+    compared = contacts = 0
     while not bool(state.done):
         bi, ri, nxt = intents_and_step(state)
         _load(ep, state)
         ep.step()
+        # the same contacts from the same state (swept over the step on wide-ring, at its end on dense-ring)
+        np.testing.assert_array_equal([d.alive for d in ep.blues], np.asarray(nxt.blue.alive), f"step {int(state.t)}")
+        np.testing.assert_array_equal([d.alive for d in ep.reds], np.asarray(nxt.red.alive), f"step {int(state.t)}")
+        contacts += int(np.sum(np.asarray(state.blue.alive) & ~np.asarray(nxt.blue.alive)))
         kinds = np.concatenate([np.asarray(bi.kind), np.asarray(ri.kind)])
         vecs = np.concatenate([np.asarray(bi.vec), np.asarray(ri.vec)])
         for a, got in enumerate(ep.last_intents):
@@ -102,13 +111,43 @@ def test_same_decisions_as_the_compiled_table(paper_oo, library, seed, shape, sq
             compared += 1
         state = nxt
     assert compared > 10 * n_blues
+    print(f"{scenario} {shape}: {contacts} blues lost in contacts")
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_same_trajectories_over_the_first_steps(paper_oo, library, seed):
+@pytest.mark.parametrize("scenario", ["wide-ring", "dense-ring"])
+def test_contacts_match_jax(paper_oo, library, scenario):
+    """The hand-written blue-red test (float64) against runtime/sim.py's resolve_collisions on
+    random pre- and post-move positions where pairs come near: the same agents are hit
+    (wide-ring: at the pair's closest approach over the step; dense-ring: at its end)."""
+    blue, red = library
+    config = SimConfig(scenario=scenario)
+    n_blues, n_reds = 4, 5
+    tr = contact_trials(config, n_blues, n_reds, 400, seed=81)
+    chrom = _team(blue, n_reds, n_blues, 82)
+    jb, jr, _ = jax_contacts(library, config, chrom, tr)
+    ep = paper_oo.Engagement(paper_oo.launch_from_state(sim.reset(jax.random.key(83), chrom, sim.Tables(blue, red),
+                                                                  config), chrom), config,
+                             paper_oo.table_classes(blue.names))
+    checked = 0
+    for e in np.flatnonzero(tr.clear):
+        for team, pos, alive in ((ep.blues, tr.b_to[e], tr.ba[e]), (ep.reds, tr.r_to[e], tr.ra[e])):
+            for i, d in enumerate(team):
+                d.x, d.y, d.alive = float(pos[i, 0]), float(pos[i, 1]), bool(alive[i])
+        before = None if config.collision_test == "sampled" else (
+            [tuple(map(float, p)) for p in tr.b_from[e]], [tuple(map(float, p)) for p in tr.r_from[e]])
+        hit_b, hit_r = ep.contacts(before)
+        got_b = np.array([a and i not in hit_b for i, a in enumerate(tr.ba[e])])
+        got_r = np.array([a and j not in hit_r for j, a in enumerate(tr.ra[e])])
+        assert np.array_equal(got_b, jb[e]) and np.array_equal(got_r, jr[e]), e
+        checked += 1
+    assert checked > 350
+
+
+@pytest.mark.parametrize("seed,scenario", [(0, "wide-ring"), (1, "wide-ring"), (2, "wide-ring"), (0, "dense-ring")])
+def test_same_trajectories_over_the_first_steps(paper_oo, library, seed, scenario):
     blue, red = library
     tables = sim.Tables(blue, red)
-    config = SimConfig()
+    config = SimConfig(scenario=scenario)
     chrom = _team(blue, 5, 11, 10 + seed)
     key = jax.random.key(200 + seed)
     state = sim.reset(key, chrom, tables, config)
@@ -126,9 +165,35 @@ def test_same_trajectories_over_the_first_steps(paper_oo, library, seed):
     assert ep.done == bool(state.done)
 
 
+@pytest.mark.parametrize("scenario", ["wide-ring", "dense-ring"])
+@pytest.mark.parametrize("reds,group_sizes", [(25, (25,)), (25, (3, 5)), (12, (12,))])
+def test_numpy_launch_ring(paper_oo, library, scenario, reds, group_sizes):
+    """The benchmark's own launch puts the reds on sim.reset's ring: [lo, hi] from the target,
+    sqrt(R / red_ring_reds) times farther for a swarm of R > red_ring_reds present reds."""
+    blue, _ = library
+    config = SimConfig(scenario=scenario)
+    chrom = _team(blue, reds, 4, 7)
+    chrom = Chromosome(chrom.hid, chrom.warehouse, chrom.igenes, chrom.fgenes, chrom.squad,
+                       np.asarray(group_sizes, np.int32), n_reds=reds)
+    present = sum(group_sizes)
+    widen = np.sqrt(max(present / config.red_ring_reds, 1.0)) if config.red_ring_reds else 1.0
+    lo, hi = np.asarray(config.red_spawn_radius) * widen
+    dist = []
+    rng = np.random.default_rng(8)
+    for _ in range(50):
+        launch = paper_oo.random_launch(rng, chrom, config)
+        assert launch.red_alive.sum() == present
+        dist.append(np.hypot(*(launch.red_xy[launch.red_alive] - np.asarray(config.target)).T))
+    dist = np.concatenate(dist)
+    assert dist.min() >= lo and dist.max() <= hi
+    assert dist.min() < lo + 0.02 * (hi - lo) and dist.max() > hi - 0.02 * (hi - lo)  # fills the ring
+
+
 def test_numpy_launch_has_the_simulators_statistics(paper_oo, library):
     """The benchmark draws its own launches with NumPy: same distributions, so the same
-    mean episode length and win rate within sampling noise as the JAX simulator."""
+    mean episode length and win rate within sampling noise as the JAX simulator.
+    (On the default scenario only: 600 episodes; the launch ring of both scenarios
+    is checked by test_numpy_launch_ring, the collisions step by step above.)"""
     blue, red = library
     config = SimConfig()
     chrom = _team(blue, 3, 4, 5)
