@@ -534,7 +534,7 @@ spec = importlib.util.spec_from_file_location("fakes", sys.argv[1])
 fakes = importlib.util.module_from_spec(spec); spec.loader.exec_module(fakes)
 from hdsl.runtime import chromosome as chrom, sim
 from hdsl.runtime.config import SimConfig
-config = SimConfig()
+config = SimConfig(scenario="dense-ring")  # the config fixture's
 a = chrom.random_chromosome(jax.random.key(11), 3, 2, 4, 1, 1, config.n_warehouses)
 b = chrom.random_chromosome(jax.random.key(12), 3, 2, 4, 1, 1, config.n_warehouses)
 c = chrom.make_chromosome(np.zeros(3), [0, 1, 2], np.zeros((3, 1)), np.full((3, 1), 0.5), n_reds=2)
