@@ -170,7 +170,6 @@ def test_padding_a_cell_changes_no_outcome():
             got[team] = evaluate_items(keys[items[1]], items[0], chroms, tables, cfg.sim, slots=P * E)
         exact, padded = got[None], got[(3, 4)]
         assert 0 < int(np.asarray(exact.win).sum()) < P * E  # a contest, not a trivial cell
-        for field in ("win", "steps", "cause", "reds_destroyed"):
+        for field in ("win", "steps", "cause", "reds_destroyed", "blues_lost"):  # absent blues are not counted lost
             np.testing.assert_array_equal(np.asarray(getattr(padded, field)), np.asarray(getattr(exact, field)),
                                           err_msg=f"{r}x{b}: {field}")
-        np.testing.assert_array_equal(np.asarray(padded.blues_lost) - (4 - b), np.asarray(exact.blues_lost))
