@@ -86,7 +86,9 @@ def _plt():
 
 def _frame(ax, tr: Trace, t: int, paths: bool, title: str) -> None:
     ax.clear()
-    lim = 1.05
+    # the paper's ring fits in 1.05; a widened ring (SimConfig.red_ring_reds) needs its launch radius
+    launch = np.hypot(tr.red_pos[0, :, 0] - tr.target[0], tr.red_pos[0, :, 1] - tr.target[1]) if tr.red_pos.shape[1] else np.zeros(1)
+    lim = max(1.05, 1.05 * float(launch.max()))
     ax.set_xlim(-lim, lim)
     ax.set_ylim(-lim, lim)
     ax.set_aspect("equal")
