@@ -35,6 +35,16 @@ class _Section(BaseModel):
         return reject_bools(cls, data)  # `ga.population=true` is an error, not 1
 
 
+def _check_axes(reds, ratios) -> None:
+    """Every R a whole number >= 1 and every B/R a positive number (the pipeline's grid and the difficulty curve's)."""
+    for r in reds:
+        if r < 1:
+            raise ValueError(f"reds: every R must be at least 1, got {r}")
+    for x in ratios:
+        if not (math.isfinite(x) and x > 0):
+            raise ValueError(f"ratios: every B/R must be a positive number, got {x}")
+
+
 class GAConfig(_Section):
     population: int = Field(1024, ge=2, description="chromosomes per generation")
     generations: int = Field(128, ge=1, description="populations evaluated (the first is the random one)")
@@ -106,12 +116,7 @@ class PipelineConfig(_Section):
 
     @model_validator(mode="after")
     def _scenarios(self):
-        for r in self.reds:
-            if r < 1:
-                raise ValueError(f"reds: every R must be at least 1, got {r}")
-        for x in self.ratios:
-            if not (math.isfinite(x) and x > 0):
-                raise ValueError(f"ratios: every B/R must be a positive number, got {x}")
+        _check_axes(self.reds, self.ratios)
         return self
 
 
@@ -126,12 +131,7 @@ class DifficultyConfig(_Section):
 
     @model_validator(mode="after")
     def _axes(self):
-        for r in self.reds:
-            if r < 1:
-                raise ValueError(f"reds: every R must be at least 1, got {r}")
-        for x in self.ratios:
-            if not (math.isfinite(x) and x > 0):
-                raise ValueError(f"ratios: every B/R must be a positive number, got {x}")
+        _check_axes(self.reds, self.ratios)
         return self
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 
-from hdsl.cli._common import EXIT_DIAGNOSTICS, EXIT_OK, UsageError, add_output_flags
+from hdsl.cli._common import EXIT_DIAGNOSTICS, EXIT_OK, UsageError, add_output_flags, positive_int
 from hdsl.cli._run_common import SET_HELP
 
 EXAMPLES = """\
@@ -32,9 +32,9 @@ def add_parser(sub) -> None:
     p.add_argument("--heuristics", action="append", default=[], metavar="DIR", help="extra .hdsl heuristics folder (repeatable)")
     p.add_argument("--reds", default="5,10,20,30,50,100", metavar="LIST", help="red counts R (default: 5,10,20,30,50,100)")
     p.add_argument("--ratios", default="1.0,1.3,1.5", metavar="LIST", help="B/R ratios (default: 1.0,1.3,1.5)")
-    p.add_argument("--population", type=_positive, default=None, metavar="N",
+    p.add_argument("--population", type=positive_int, default=None, metavar="N",
                    help="random chromosomes per cell (default: 48, or 24 from R = 50)")
-    p.add_argument("--episodes", type=_positive, default=None, metavar="N",
+    p.add_argument("--episodes", type=positive_int, default=None, metavar="N",
                    help="episodes per team, shared by every team of a cell (default: 64, or 32 from R = 50)")
     p.add_argument("--seed", type=int, default=0, help="the seed (default: 0)")
     p.add_argument("--from-reds", type=int, default=10, metavar="R",
@@ -43,16 +43,6 @@ def add_parser(sub) -> None:
     p.add_argument("--png", metavar="FILE", help="also write the curve as a PNG")
     add_output_flags(p)
     p.set_defaults(func=run)
-
-
-def _positive(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive whole number, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive whole number, got {text!r}")
-    return value
 
 
 def _numbers(flag: str, text: str, kind):

@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from hdsl.cli._common import EXIT_DIAGNOSTICS, EXIT_OK, EXIT_USAGE, UsageError, add_output_flags
+from hdsl.cli._common import EXIT_DIAGNOSTICS, EXIT_OK, EXIT_USAGE, UsageError, add_output_flags, positive_int
 
 DESCRIPTION = """\
 Write new defender heuristics with a language model, safely.
@@ -39,16 +39,6 @@ examples:
   hdslc llm screen llm_accepted --cells 1x1,2x2 --episodes 64
   hdslc grammar --format gbnf > hdsl.gbnf            constrained decoding (llama.cpp)
 """
-
-
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {v}")
-    return v
 
 
 def _count(text: str) -> int:
@@ -91,7 +81,7 @@ def add_parser(sub: Any) -> None:
                              "  hdslc llm prompt --task 'Write one heuristic that guards the target at radius 0.3.'",
                       formatter_class=argparse.RawDescriptionHelpFormatter)
     q.add_argument("--task", metavar="TEXT", help="the task, instead of the default (propose N new strategies); the format and naming rules stay")
-    q.add_argument("--n", type=_positive_int, metavar="N", help="how many heuristics to ask for (default 5; with --task, as many as the task says)")
+    q.add_argument("--n", type=positive_int, metavar="N", help="how many heuristics to ask for (default 5; with --task, as many as the task says)")
     q.add_argument("--examples", nargs="+", metavar="FILE", help="example .hdsl files or shipped heuristic names (default: chase predictive_interception zone_defense)")
     add_output_flags(q)
     q.set_defaults(func=run, llm_func=_prompt)
@@ -124,7 +114,7 @@ def add_parser(sub: Any) -> None:
     g.add_argument("--model", required=True, metavar="M", help="the model name the endpoint expects")
     g.add_argument("--base-url", metavar="URL", default=None,
                    help="the endpoint's base URL (default: $OPENAI_BASE_URL, else https://api.openai.com/v1)")
-    g.add_argument("--n", type=_positive_int, metavar="N", help="heuristics to ask for (default 5; with --task, as many as the task says)")
+    g.add_argument("--n", type=positive_int, metavar="N", help="heuristics to ask for (default 5; with --task, as many as the task says)")
     g.add_argument("--max-repairs", type=_count, default=2, metavar="K", help="repair rounds per rejected candidate (default 2)")
     g.add_argument("--out", metavar="DIR", default="llm_accepted", help="where accepted heuristics go (default ./llm_accepted)")
     g.add_argument("--log", metavar="FILE", help="the run log, JSON lines (default DIR/generate-<time>.jsonl)")
@@ -145,7 +135,7 @@ def add_parser(sub: Any) -> None:
                       formatter_class=argparse.RawDescriptionHelpFormatter)
     s.add_argument("dir", metavar="DIR", help="the folder of accepted candidates")
     s.add_argument("--cells", default="1x1,2x2", metavar="RxB,...", help="cells to evaluate, reds x blues (default 1x1,2x2)")
-    s.add_argument("--episodes", type=_positive_int, default=64, metavar="N", help="episodes per cell (default 64)")
+    s.add_argument("--episodes", type=positive_int, default=64, metavar="N", help="episodes per cell (default 64)")
     s.add_argument("--seed", type=int, default=0, help="seed of the episodes (default 0)")
     add_output_flags(s)
     s.set_defaults(func=run, llm_func=_screen)
