@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from hdsl.runtime import report
-from hdsl.runtime.pipeline import COMPARISONS, METHODS
+from hdsl.runtime.pipeline import METHODS
+from hdsl.runtime.selection import COMPARISONS
 from hdsl.runtime.runconfig import load_run_config
 
 
