@@ -383,8 +383,8 @@ def difficulty(blue: HeuristicTable | None = None, *, red: HeuristicTable | None
     ``ratios``, the win rates of a random population (mean; top 10% and best chosen on
     half the episodes, reported on the other half) and of every program of ``blue``
     (default: the shipped library) as a homogeneous team, on the same episodes.
-    A list of ``Row`` (reds, blues, ratio, policy, win, lo, hi, episodes,
-    kills_per_loss, steps); ``hdsl.runtime.difficulty.check_monotone(rows)`` lists
+    A list of rows, ``hdsl.runtime.difficulty.Row`` (reds, blues, ratio, policy, win, lo, hi,
+    episodes, kills_per_loss, steps); ``hdsl.runtime.difficulty.check_monotone(rows)`` lists
     every rise with R beyond the intervals (none: the scenario gets no easier as it grows)."""
     from hdsl.runtime.difficulty import difficulty_curve
 

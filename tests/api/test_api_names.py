@@ -14,7 +14,7 @@ import numpy as np
 import hdsl
 
 ROOT = Path(__file__).resolve().parents[2]
-SUBPACKAGES = {"api", "cli", "compiler", "dsl", "runtime", "heuristics", "lsp", "docs_api"}
+SUBPACKAGES = {"api", "cli", "compiler", "dsl", "runtime", "heuristics", "lsp", "llm", "docs_api"}
 
 
 def _mentioned() -> set[str]:
