@@ -101,6 +101,10 @@ def bad_values(info) -> st.SearchStrategy:
         return st.one_of(st.sampled_from(["no_such_proposal", "Model", "sample ", ""]), st.integers())
     if origin in (typing.Union, types.UnionType) and str in args:  # a name: an unknown one
         return st.sampled_from(["no_such_attacker", "sinus", "attackers/none.hdsl"])
+    if origin in (typing.Union, types.UnionType) and int in args:  # a count or None (sim.red_ring_reds)
+        return _bad_number(int, b)
+    if ann is bool:  # difficulty.enabled: neither true nor false
+        return st.one_of(WORDS, st.integers(2, 9), st.lists(st.integers(0, 3), max_size=2))
     raise AssertionError(f"no bad-value strategy for {ann!r}: extend tests/cli/test_bad_settings.py")
 
 
