@@ -295,10 +295,11 @@ def plot_curve(rows: Sequence[Row], path, *, title: str = "") -> None:
         ax.grid(alpha=0.3)
     axes[0][0].set_ylabel("win rate (95% interval)")
     handles, labels = axes[0][0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=min(6, len(labels)), fontsize=8, frameon=False)
+    ncol = max(1, min(len(labels), 2 * len(ratios)))  # two legend columns a panel fit its width
+    fig.legend(handles, labels, loc="lower center", ncol=ncol, fontsize=8, frameon=False)
     if title:
         fig.suptitle(title)
-    fig.tight_layout(rect=(0, 0.12, 1, 1))
+    fig.tight_layout(rect=(0, min(0.45, 0.035 * math.ceil(len(labels) / ncol) + 0.02), 1, 1))
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
