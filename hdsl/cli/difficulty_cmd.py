@@ -13,7 +13,7 @@ examples:
   hdslc difficulty                                   the default scenario, R 5..100 x B/R 1.0, 1.3, 1.5
   hdslc difficulty --set sim.blue_radius=0.01 --png curve.png
   hdslc difficulty --reds 10,30,60 --ratios 1.5 --json
-  hdslc difficulty --set sim.scenario=ring-v1 --strict   exit 1 if the scenario gets easier as R grows
+  hdslc difficulty --set sim.scenario=dense-ring --strict   exit 1: the old constants get easier as R grows
 """
 
 
