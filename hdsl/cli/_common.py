@@ -101,14 +101,21 @@ def add_output_flags(parser) -> None:
     parser.add_argument("--json", action="store_true", help="machine-readable output on stdout")
 
 
-def positive_int(text: str) -> int:
-    """An argparse type: a whole number >= 1 (argparse turns the error into exit 2 with the flag's name)."""
+def _int_at_least(lo: int, words: str):
+    """An argparse type: a whole number >= lo (argparse turns the error into exit 2 with the flag's name)."""
     import argparse
 
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {v}")
-    return v
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {words}, got {text!r}") from None
+        if v < lo:
+            raise argparse.ArgumentTypeError(f"expected {words}, got {v}")
+        return v
+
+    return parse
+
+
+positive_int = _int_at_least(1, "a positive integer")
+count_int = _int_at_least(0, "an integer >= 0")

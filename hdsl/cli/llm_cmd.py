@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from hdsl.cli._common import EXIT_DIAGNOSTICS, EXIT_OK, EXIT_USAGE, UsageError, add_output_flags, positive_int
+from hdsl.cli._common import EXIT_DIAGNOSTICS, EXIT_OK, EXIT_USAGE, UsageError, add_output_flags, count_int, positive_int
 
 DESCRIPTION = """\
 Write new defender heuristics with a language model, safely.
@@ -39,16 +39,6 @@ examples:
   hdslc llm screen llm_accepted --cells 1x1,2x2 --episodes 64
   hdslc grammar --format gbnf > hdsl.gbnf            constrained decoding (llama.cpp)
 """
-
-
-def _count(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {v}")
-    return v
 
 
 def _seconds(text: str) -> float:
@@ -115,13 +105,13 @@ def add_parser(sub: Any) -> None:
     g.add_argument("--base-url", metavar="URL", default=None,
                    help="the endpoint's base URL (default: $OPENAI_BASE_URL, else https://api.openai.com/v1)")
     g.add_argument("--n", type=positive_int, metavar="N", help="heuristics to ask for (default 5; with --task, as many as the task says)")
-    g.add_argument("--max-repairs", type=_count, default=2, metavar="K", help="repair rounds per rejected candidate (default 2)")
+    g.add_argument("--max-repairs", type=count_int, default=2, metavar="K", help="repair rounds per rejected candidate (default 2)")
     g.add_argument("--out", metavar="DIR", default="llm_accepted", help="where accepted heuristics go (default ./llm_accepted)")
     g.add_argument("--log", metavar="FILE", help="the run log, JSON lines (default DIR/generate-<time>.jsonl)")
     g.add_argument("--timeout", type=_seconds, default=120.0, metavar="S", help="seconds per request (default 120)")
     g.add_argument("--api-key-env", metavar="VAR", default="OPENAI_API_KEY", help="environment variable holding the API key (default OPENAI_API_KEY; optional for local servers)")
     g.add_argument("--temperature", type=float, default=0.7, metavar="T", help="sampling temperature (default 0.7)")
-    g.add_argument("--retries", type=_count, default=4, metavar="R", help="retries per request on timeouts, 429, 5xx, connection errors (default 4)")
+    g.add_argument("--retries", type=count_int, default=4, metavar="R", help="retries per request on timeouts, 429, 5xx, connection errors (default 4)")
     g.add_argument("--retry-delay", type=_delay, default=1.0, metavar="S", help="first backoff delay, doubled each retry (default 1 s, at most 30 s)")
     g.add_argument("--task", metavar="TEXT", help="the task, instead of the default; the format and naming rules stay")
     g.add_argument("--examples", nargs="+", metavar="FILE", help="example .hdsl files or shipped heuristic names")
