@@ -20,8 +20,10 @@ import numpy as np
 from hdsl.runtime.chromosome import Chromosome, take
 from hdsl.runtime.stage1 import Evaluator, wilson
 
-# (a, b): the pairs of methods compared on the held-out episodes, a - b
-COMPARISONS = (("stage4", "stage3"), ("stage3", "ga"), ("ga", "random"), ("stage4", "ga"), ("stage3", "ga_matched"))
+# (a, b): the pairs of methods compared on the held-out episodes, a - b. A pair's bootstrap seed is its
+# position here, so new pairs go at the end (every earlier interval stays as it was).
+COMPARISONS = (("stage4", "stage3"), ("stage3", "ga"), ("ga", "random"), ("stage4", "ga"), ("stage3", "ga_matched"),
+               ("stage3", "random"), ("stage4", "random"))
 
 
 def n_top(population: int) -> int:

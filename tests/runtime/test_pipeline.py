@@ -288,6 +288,19 @@ def test_the_ordering_needs_stage3_strictly_above_the_ga():
     assert not ordering_holds(compare(outcomes, 300, 0))
 
 
+def test_compare_against_random_too_and_earlier_pairs_keep_their_intervals():
+    rng = np.random.default_rng(2)
+    outcomes = {m: rng.random((3, 300)) < p for m, p in
+                (("stage4", 0.7), ("stage3", 0.6), ("ga", 0.3), ("random", 0.05), ("ga_matched", 0.3))}
+    res = compare(outcomes, 400, 7)
+    assert res["stage3-random"]["best"]["verdict"] == ">" and res["stage4-random"]["top10"]["verdict"] == ">"
+    # the pair's bootstrap seed is its position, so the first pairs' intervals are what they were before the random pairs
+    first = paired_interval(outcomes["stage4"][0], outcomes["stage3"][0], 400, 7000)
+    assert res["stage4-stage3"]["best"] == first
+    # a pair whose methods are missing is left out, not failed
+    assert "stage3-random" not in compare({k: v for k, v in outcomes.items() if k != "random"}, 100, 0)
+
+
 # ---------------------------------------------------------------- feasibility, as the config check sees it
 
 
