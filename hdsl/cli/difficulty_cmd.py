@@ -112,7 +112,7 @@ def run(args, ui) -> int:
 
 
 def _title(cfg) -> str:
-    return f"difficulty curve, scenario {cfg.sim.scenario}" if getattr(cfg.sim, "scenario", None) else "difficulty curve"
+    return f"difficulty curve, scenario {cfg.sim.scenario}" if cfg.sim.scenario else "difficulty curve"
 
 
 def _measure(args, ui, cfg, blue, red, reds, ratios):
