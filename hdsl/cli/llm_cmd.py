@@ -120,13 +120,33 @@ def add_parser(sub: Any) -> None:
 
     s = sp.add_parser("screen", help="compile accepted candidates next to the library and evaluate them on small cells",
                       description="Check and compile every .hdsl in DIR together with the shipped heuristics, then evaluate each "
-                                  "program on small cells (REDSxBLUES, every blue running it with default parameters).",
-                      epilog="examples:\n  hdslc llm screen llm_accepted\n  hdslc llm screen cands --cells 1x1,2x2,3x4 --episodes 128 --json",
+                                  "program on small cells (REDSxBLUES, every blue running it with default parameters). "
+                                  "With --marginal, measure instead what each candidate adds to the library: a short Stage 1 "
+                                  "GA per cell with the library plus the candidate against the library alone, on common random "
+                                  "numbers, reported on held-out episodes with a paired interval that includes the GA's "
+                                  "run-to-run variation (docs/llm.md, \"Marginal screening\"). --marginal exits 0 when at least "
+                                  "one candidate helps (its interval lies above 0), 1 when none does, 2 on usage or IO errors.",
+                      epilog="examples:\n  hdslc llm screen llm_accepted\n  hdslc llm screen cands --cells 1x1,2x2,3x4 --episodes 128 --json\n"
+                             "  hdslc llm screen cands --marginal\n"
+                             "  hdslc llm screen cands --marginal --cells 3x3,4x4 --replicates 4 --json\n"
+                             "  hdslc llm screen cands --marginal --base straight,circle,chase --population 16 --generations 4",
                       formatter_class=argparse.RawDescriptionHelpFormatter)
     s.add_argument("dir", metavar="DIR", help="the folder of accepted candidates")
-    s.add_argument("--cells", default="1x1,2x2", metavar="RxB,...", help="cells to evaluate, reds x blues (default 1x1,2x2)")
-    s.add_argument("--episodes", type=positive_int, default=64, metavar="N", help="episodes per cell (default 64)")
+    s.add_argument("--cells", default=None, metavar="RxB,...",
+                   help="cells to evaluate, reds x blues (default 1x1,2x2; with --marginal 2x3,3x4,4x6)")
+    s.add_argument("--episodes", type=positive_int, default=None, metavar="N",
+                   help="episodes per cell (default 64); with --marginal, the GA's fitness episodes per team and generation (default 16)")
     s.add_argument("--seed", type=int, default=0, help="seed of the episodes (default 0)")
+    m = s.add_argument_group("marginal screening (with --marginal)")
+    m.add_argument("--marginal", action="store_true", help="measure each candidate's lift to the library instead of its own win rate")
+    m.add_argument("--base", metavar="NAME,...", default=None,
+                   help="the library to measure against: shipped heuristic names (default: every shipped heuristic)")
+    m.add_argument("--population", type=positive_int, default=None, metavar="N", help="the short GA's population (default 32)")
+    m.add_argument("--generations", type=positive_int, default=None, metavar="N", help="its generations (default 6)")
+    m.add_argument("--heldout", type=positive_int, default=None, metavar="N",
+                   help="held-out episodes the arms' top teams are compared on (default 128)")
+    m.add_argument("--replicates", type=positive_int, default=None, metavar="K",
+                   help="GA runs per cell and arm, at least 2 (default 2); more narrows the interval")
     add_output_flags(s)
     s.set_defaults(func=run, llm_func=_screen)
 
@@ -400,39 +420,55 @@ def _generate(args, ui) -> int:
 # ------------------------------------------------------------------ screen
 
 
+_MARGINAL_FLAGS = ("base", "population", "generations", "heldout", "replicates")
+
+
+def _files_table(build, directory: Path, ui) -> None:
+    """The candidate files' statuses, and each rejected file's diagnostics (not with --json)."""
+    if ui.json:
+        return
+    from rich.table import Table
+    from rich.text import Text
+
+    t = Table(title=f"candidates in {directory}", title_justify="left")
+    t.add_column("file")
+    t.add_column("programs")
+    t.add_column("status")
+    t.add_column("detail")
+    for f in build.files:
+        t.add_row(_text(f.path), _text(", ".join(f.names)), Text(f.status, style="green" if f.status == "ok" else "red"), _text(f.detail))
+    ui.table(t)
+    if not ui.quiet:
+        for f in build.files:
+            if f.status != "ok" and f.rendered:
+                ui.error(f.rendered)
+
+
 def _screen(args, ui) -> int:
     from hdsl.llm.screen import SimulatorUnavailable, build_screen_table, parse_cells, screen_candidates
 
+    if not args.marginal:
+        given = [f"--{f}" for f in _MARGINAL_FLAGS if getattr(args, f) is not None]
+        if given:
+            raise UsageError(f"{given[0]} needs --marginal")
     try:
-        cells = parse_cells(args.cells)
+        cells = parse_cells(args.cells) if args.cells is not None else None
     except ValueError as exc:
         raise UsageError(f"--cells: {exc}") from None
     directory = Path(args.dir)
     if not directory.is_dir():
         raise UsageError(f"{directory}: no such directory")
+    if args.marginal:
+        return _screen_marginal(args, ui, directory, cells)
+    cells = cells or parse_cells("1x1,2x2")
+    episodes = 64 if args.episodes is None else args.episodes
     build = build_screen_table(directory)
     files = [f.to_json() for f in build.files]
     bad_files = [f for f in build.files if f.status != "ok"]
-    result: dict = {"dir": str(directory), "files": files, "cells": [f"{r}x{b}" for r, b in cells], "episodes": args.episodes, "seed": args.seed}
-
-    if not ui.json:
-        from rich.table import Table
-        from rich.text import Text
-
-        t = Table(title=f"candidates in {directory}", title_justify="left")
-        t.add_column("file")
-        t.add_column("programs")
-        t.add_column("status")
-        t.add_column("detail")
-        for f in build.files:
-            t.add_row(_text(f.path), _text(", ".join(f.names)), Text(f.status, style="green" if f.status == "ok" else "red"), _text(f.detail))
-        ui.table(t)
-        if not ui.quiet:
-            for f in bad_files:
-                if f.rendered:
-                    ui.error(f.rendered)
-        if not build.files:
-            ui.info(f"{directory}: no .hdsl candidates; screening the shipped library alone")
+    result: dict = {"dir": str(directory), "files": files, "cells": [f"{r}x{b}" for r, b in cells], "episodes": episodes, "seed": args.seed}
+    _files_table(build, directory, ui)
+    if not ui.json and not build.files:
+        ui.info(f"{directory}: no .hdsl candidates; screening the shipped library alone")
 
     if build.table is None:
         if ui.json:
@@ -440,7 +476,7 @@ def _screen(args, ui) -> int:
         ui.error(f"hdslc llm screen: error: {build.error}")
         return EXIT_DIAGNOSTICS
     try:
-        rows = screen_candidates(build.table, cells, args.episodes, args.seed, build.candidates)
+        rows = screen_candidates(build.table, cells, episodes, args.seed, build.candidates)
     except SimulatorUnavailable as exc:
         if ui.json:
             ui.emit_json({**result, "compiled": list(build.table.names), "simulator": "unavailable", "error": str(exc)})
@@ -453,7 +489,7 @@ def _screen(args, ui) -> int:
         from rich.table import Table
         from rich.text import Text
 
-        t = Table(title=f"win rate, {args.episodes} episodes per cell, seed {args.seed}", title_justify="left")
+        t = Table(title=f"win rate, {episodes} episodes per cell, seed {args.seed}", title_justify="left")
         t.add_column("heuristic")
         t.add_column("origin")
         for c in result["cells"]:
@@ -462,3 +498,133 @@ def _screen(args, ui) -> int:
             t.add_row(_text(r.name), Text(r.origin, style="cyan" if r.origin == "candidate" else ""), *(f"{w:.3f}" for w in r.win_rates))
         ui.table(t)
     return EXIT_DIAGNOSTICS if bad_files else EXIT_OK
+
+
+# ------------------------------------------------------------------ screen --marginal
+
+# the settings' names in MarginalError messages, as the flags that set them
+_SETTING_FLAGS = {"cells": "--cells", "population": "--population", "generations": "--generations", "episodes": "--episodes",
+                  "heldout_episodes": "--heldout", "replicates": "--replicates", "seed": "--seed"}
+
+
+def _marginal_settings(args, cells):
+    from hdsl.runtime.marginal import MarginalError, MarginalSettings
+
+    given = {"cells": tuple(cells) if cells is not None else None, "population": args.population,
+             "generations": args.generations, "episodes": args.episodes, "heldout_episodes": args.heldout,
+             "replicates": args.replicates, "seed": args.seed}
+    settings = MarginalSettings(**{k: v for k, v in given.items() if v is not None})
+    try:
+        settings.check()
+    except MarginalError as exc:
+        name, _, rest = str(exc).partition(": ")
+        raise UsageError(f"{_SETTING_FLAGS.get(name, name)}: {rest}" if rest else str(exc)) from None
+    return settings
+
+
+def _base_names(text: str | None, shipped: tuple[str, ...]) -> list[str]:
+    if text is None:
+        return list(shipped)
+    names = [n.strip() for n in text.split(",")]
+    if not all(names):
+        raise UsageError(f"--base: expected shipped heuristic names separated by commas, got {text!r}")
+    for n in names:
+        if n not in shipped:
+            raise UsageError(f"--base: {n!r} is not a shipped heuristic (shipped: {', '.join(shipped)})")
+    if len(set(names)) != len(names):
+        raise UsageError(f"--base: a name is given twice in {text!r}")
+    return names
+
+
+def _signed(x: float) -> str:
+    return f"{x:+.3f}"
+
+
+def _marginal_tables(ui, res, title: str) -> None:
+    from rich.table import Table
+    from rich.text import Text
+
+    base = res.base
+    t = Table(title=f"the library alone ({len(base['names'])} heuristics): held-out P of the GA's top teams", title_justify="left")
+    t.add_column("cell")
+    t.add_column("top-10%", justify="right")
+    t.add_column("best", justify="right")
+    t.add_column("most used by the top teams")
+    for c in base["cells"]:
+        used = sorted(((v, k) for k, v in c["usage"].items() if v > 0), reverse=True)[:3]
+        t.add_row(c["cell"], f"{c['top10']:.3f}", f"{c['best']:.3f}", _text(", ".join(f"{k} {v:.0%}" for v, k in used)))
+    ui.table(t)
+    t = Table(title=title, title_justify="left")
+    t.add_column("candidate", no_wrap=True)
+    t.add_column(Text("lift [interval]"), justify="right", no_wrap=True)
+    t.add_column("pick rate", justify="right")
+    t.add_column("verdict", no_wrap=True)
+    t.add_column("per cell: lift (pick rate)")
+    style = {"helps": "green", "hurts": "red", "no-lift": "yellow"}
+    for c in sorted(res.candidates, key=lambda c: -c.lift):
+        cells = "  ".join(f"{pc['cell']} {_signed(pc['lift'])} ({pc['pick_rate']:.2f})" for pc in c.per_cell)
+        t.add_row(_text(c.name), f"{_signed(c.lift)} [{_signed(c.lo)}, {_signed(c.hi)}]", f"{c.pick_rate:.2f}",
+                  Text(c.verdict, style=style.get(c.verdict, "")), cells)
+    ui.table(t)
+
+
+def _screen_marginal(args, ui, directory: Path, cells) -> int:
+    from hdsl.llm.screen import build_screen_table
+    from hdsl.runtime.compile_cache import use_compile_cache
+    from hdsl.runtime.devices import use_cpu_cores
+
+    settings = _marginal_settings(args, cells)
+    use_cpu_cores()  # before JAX starts: one CPU device per core
+    use_compile_cache()
+    build = build_screen_table(directory)
+    result: dict = {"dir": str(directory), "files": [f.to_json() for f in build.files], "marginal": None}
+    _files_table(build, directory, ui)
+    if build.table is None:
+        if ui.json:
+            ui.emit_json({**result, "error": build.error})
+        ui.error(f"hdslc llm screen: error: {build.error}")
+        return EXIT_DIAGNOSTICS
+    base = _base_names(args.base, build.shipped)
+    candidates = list(build.candidates)
+    if not candidates:
+        if ui.json:
+            ui.emit_json({**result, "error": "no candidates to screen"})
+        ui.error(f"hdslc llm screen: {directory}: no candidate checked and compiled; nothing to screen")
+        return EXIT_DIAGNOSTICS
+    table = build.table if base == list(build.shipped) else build.table.subset(base + candidates)
+
+    from hdsl.runtime.config import SimConfig
+    from hdsl.runtime.marginal import marginal_screen
+    from hdsl.runtime.sim import default_red_table
+
+    n_eps = settings.episodes_for(len(candidates))
+    ui.info(f"screening {len(candidates)} candidate{'s' * (len(candidates) != 1)} against {len(base)} heuristics on "
+            f"{', '.join(f'{r}x{b}' for r, b in settings.cells)}: {n_eps:,} episodes")
+    if ui.quiet or ui.json:
+        res = marginal_screen(table, base, candidates, SimConfig(), default_red_table(), settings)
+    else:
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+        with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[status]}"),
+                      TimeElapsedColumn(), TimeRemainingColumn(), console=ui.err_console, transient=True) as bar:
+            task = bar.add_task("GA runs", total=None, status="compiling")
+
+            def progress(event, **info):
+                if event == "start":
+                    bar.update(task, total=info["runs"])
+                elif event == "run":
+                    r, b = info["cell"]
+                    bar.update(task, completed=info["index"], status=f"{info['arm']} {r}x{b} replicate {info['replicate'] + 1}")
+
+            res = marginal_screen(table, base, candidates, SimConfig(), default_red_table(), settings, progress=progress)
+    helping = res.helping()
+    if ui.json:
+        ui.emit_json({**result, "marginal": res.to_json()})
+    else:
+        s = settings
+        _marginal_tables(ui, res, f"lift in held-out P (top-10% of a {s.population} x {s.generations} GA, {s.replicates} replicates, "
+                                  f"{s.heldout_episodes} held-out episodes; {s.confidence:.0%} paired interval), seed {s.seed}")
+        line = (f"{len(helping)} of {len(res.candidates)} candidates help; {res.episodes:,} episodes in {res.seconds:.1f} s")
+        if not ui.quiet or not helping:
+            (ui.out if helping else ui.error)(line)
+    return EXIT_OK if helping else EXIT_DIAGNOSTICS
