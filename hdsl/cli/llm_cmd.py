@@ -23,7 +23,8 @@ Write new defender heuristics with a language model, safely.
             llama.cpp / vLLM / Ollama server), sending rejected candidates back
             with their diagnostics for repair
   screen    compile the accepted candidates next to the shipped library and
-            evaluate them on small cells
+            evaluate them on small cells; with --marginal, measure what each
+            adds to the library (a short GA with and without it)
 
 What a model writes is only ever parsed, checked and compiled as hdsl: no text
 of a response reaches eval, exec, import or a shell.
@@ -37,6 +38,7 @@ examples:
   OPENAI_API_KEY=... hdslc llm generate --model gpt-4o-mini --n 5 --max-repairs 2
   hdslc llm generate --model qwen2.5-coder --base-url http://127.0.0.1:8080/v1
   hdslc llm screen llm_accepted --cells 1x1,2x2 --episodes 64
+  hdslc llm screen llm_accepted --marginal --cells 3x3,4x4,5x5
   hdslc grammar --format gbnf > hdsl.gbnf            constrained decoding (llama.cpp)
 """
 

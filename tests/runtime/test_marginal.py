@@ -67,7 +67,10 @@ def test_a_renamed_copy_of_a_library_heuristic_shows_no_lift(copy_screen):
     # Measured with SMALL at seeds 0..7: lifts -0.007..+0.052, every interval about
     # +-0.05..0.11 wide and containing 0 (seed 0: +0.036 [-0.042, +0.115]). Without the
     # homogeneous seed teams the same copy averaged +0.085 (the GA meets chase-like
-    # genes twice as often), which an interval over episodes alone would call a gain.
+    # genes twice as often). An interval over the held-out episodes alone (replicates
+    # fixed, z = 1.96) called the copy a gain at 3 of those 8 seeds, seed 0 among them
+    # ([+0.010, +0.063]), and at 7 of 8 without the seed teams: this test fails if the
+    # interval loses the GA's run-to-run variation.
     (c,) = copy_screen.candidates
     assert c.name == "chase_copy"
     assert c.verdict == "no-lift", c.to_json()
