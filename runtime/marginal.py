@@ -94,7 +94,7 @@ import numpy as np
 
 from hdsl.dsl.errors import UserError
 from hdsl.runtime import ga
-from hdsl.runtime.chromosome import Chromosome, default_genes
+from hdsl.runtime.chromosome import Chromosome, default_genes, take
 
 MAX_REDS = 16  # screening cells are small by design: a short GA on a large cell measures little, at r x b cost
 MAX_BLUES = 16
@@ -365,7 +365,7 @@ def _run_arm(arm: _Arm, table, evaluator, settings: MarginalSettings, reds: int,
                               settings.episodes)
         state = ga.tell(state, pop, (wins / settings.episodes).astype(np.float32), params)
     top = ga.rank_order(state.fitness)[: settings.n_top]
-    chosen = arm.to_table(ga._take(state.population, top), table.n_int, table.n_float)
+    chosen = arm.to_table(take(state.population, top), table.n_int, table.n_float)
     out = evaluator.outcomes(k_heldout, chosen, settings.heldout_episodes)
     return _Run(out, np.asarray(chosen.hid))
 
