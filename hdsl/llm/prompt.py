@@ -5,10 +5,19 @@ the grammar file (``grammar_text()``), the op table (``OPS``, operator
 signatures and edge cases) and the observation tables (``types.py``) -- so the
 prompt cannot describe a language other than the one the checker enforces.
 Examples are shipped ``.hdsl`` files, quoted verbatim.
+
+``Scoreboard`` (optional) adds what ``hdslc llm evolve`` measured about the
+current library: how often the best teams of a short GA use each heuristic,
+the cells where the win rate is lowest, and the source of the most used ones.
+It is plain data; ``scoreboard_text`` renders it, quoting each source in a
+fence longer than any run of backticks in it, so no text of a program can end
+its block.
 """
 
 from __future__ import annotations
 
+import re
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
 
@@ -293,11 +302,73 @@ def load_examples(names_or_paths: Sequence[str] | None = None) -> list[tuple[str
     return out
 
 
-def build_prompt(task: str | None = None, n: int | None = DEFAULT_N, examples: Sequence[tuple[str, str]] | None = None) -> str:
+@dataclass(frozen=True)
+class ScoreRow:
+    """One heuristic of the library on the scoreboard."""
+
+    name: str
+    use: float  # share of the genes of the best teams that run it, 0..1
+    origin: str = ""  # "shipped", "base", "added in round 2 (lift +0.05)", ...
+
+
+@dataclass(frozen=True)
+class Scoreboard:
+    """What was measured about the current library (``hdslc llm evolve``)."""
+
+    round: int  # the round this prompt is for (1-based)
+    rounds: int  # of how many
+    measured: str  # how the numbers were measured, one sentence
+    rows: tuple[ScoreRow, ...]  # the library, most used first
+    weakest: tuple[tuple[int, int, float], ...] = ()  # (reds, blues, P) of the cells where P is lowest
+    sources: tuple[tuple[str, str], ...] = ()  # (name, program text) of the most used ones
+    taken: tuple[str, ...] = field(default=())  # names no new heuristic may have (the library's, earlier candidates')
+
+
+def _fence(text: str) -> str:
+    """A backtick fence longer than any run of backticks in ``text``."""
+    longest = max((len(m) for m in re.findall(r"`+", text)), default=0)
+    return "`" * max(3, longest + 1)
+
+
+def scoreboard_text(board: Scoreboard, quoted: Sequence[str] = ()) -> str:
+    """The scoreboard as a prompt section. ``quoted``: names whose source the prompt
+    already shows (the examples): not quoted twice."""
+    lines = [
+        "## The library so far, and how its heuristics are used",
+        "",
+        f"This is round {board.round} of {board.rounds} of growing the library. {board.measured}",
+        "",
+        "| heuristic | share of the best teams' defenders | origin |",
+        "|---|---:|---|",
+    ]
+    for row in board.rows:
+        lines.append(f"| `{row.name}` | {100 * row.use:.0f}% | {row.origin} |")
+    if board.weakest:
+        lines += ["", "Cells (reds x blues) where the best team found wins least often, so where a new idea helps most:", ""]
+        lines += [f"- {r} reds x {b} blues: the best team wins {p:.0%} of the episodes" for r, b, p in board.weakest]
+    shown = [(name, text) for name, text in board.sources if name not in set(quoted)]
+    if shown:
+        lines += ["", "The most used heuristics, in full:", ""]
+        for name, text in shown:
+            fence = _fence(text)
+            lines += [f"`{name}`:", "", f"{fence}hdsl", text.rstrip("\n"), fence, ""]
+    lines += [
+        "",
+        "Write heuristics that add something the library lacks (a new idea, not a variant of one above with other "
+        "numbers): a heuristic is kept only if the best teams do measurably better with it in the library.",
+    ]
+    if board.taken:
+        lines += ["These names are taken; do not reuse them: " + ", ".join(f"`{n}`" for n in board.taken) + "."]
+    return "\n".join(lines)
+
+
+def build_prompt(task: str | None = None, n: int | None = DEFAULT_N, examples: Sequence[tuple[str, str]] | None = None,
+                 scoreboard: Scoreboard | None = None) -> str:
     """The whole, self-contained prompt. A custom ``task`` replaces the default task
     (propose ``n`` strategies) but not the standing instructions (format, naming,
     reserved and shipped names), which ask for ``n`` heuristics; ``n=None`` with a
-    task leaves the count to the task."""
+    task leaves the count to the task. ``scoreboard`` adds a section on the current
+    library (``hdslc llm evolve``) before the task."""
     if examples is None:
         examples = load_examples()
     parts = [
@@ -313,6 +384,8 @@ def build_prompt(task: str | None = None, n: int | None = DEFAULT_N, examples: S
     ]
     for label, text in examples:
         parts += [f"`{label}`:", "", "```hdsl", text.rstrip("\n"), "```", ""]
+    if scoreboard is not None:
+        parts += [scoreboard_text(scoreboard, [label for label, _ in examples]), ""]
     if not task and n is None:
         n = DEFAULT_N
     parts += ["## Your task", "", task if task else default_task(n), "", standing_instructions(n), ""]
