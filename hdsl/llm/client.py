@@ -30,19 +30,24 @@ from hdsl.dsl.errors import InternalError, UserError
 DEFAULT_BASE_URL = "https://api.openai.com/v1"
 DEFAULT_TIMEOUT = 120.0
 MAX_RESPONSE_BYTES = 4_000_000
+BODY_EXCERPT_BYTES = 2000  # of a malformed reply, kept with its ChatError
 
 
 class ChatError(UserError):
     """A request that failed for good (after any retries)."""
 
-    def __init__(self, kind: str, message: str, status: int | None = None, attempts: int = 1):
+    def __init__(self, kind: str, message: str, status: int | None = None, attempts: int = 1, body: str | None = None):
         super().__init__(message)
-        self.kind = kind  # timeout | connection | rate-limit | server | http | bad-response | too-large | usage
+        self.kind = kind  # timeout | connection | rate-limit | server | http | bad-response | too-large | usage | cap
         self.status = status
         self.attempts = attempts
+        self.body = body  # a malformed reply's first bytes, decoded with replacement characters (None: not kept)
 
     def to_json(self) -> dict:
-        return {"kind": self.kind, "message": str(self), "status": self.status, "attempts": self.attempts}
+        out = {"kind": self.kind, "message": str(self), "status": self.status, "attempts": self.attempts}
+        if self.body is not None:
+            out["body"] = self.body
+        return out
 
 
 class _Retryable(InternalError):  # caught inside the client; escaping it is a bug
@@ -218,19 +223,20 @@ class ChatClient:
             chunks.append(chunk)
 
     def _reply(self, raw: bytes, attempts: int, seconds: float) -> ChatReply:
+        body = raw[:BODY_EXCERPT_BYTES].decode("utf-8", "replace")  # kept with the error, for the run log
         try:
             data = json.loads(raw.decode("utf-8"))
         except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise ChatError("bad-response", f"reply is not JSON: {exc}", attempts=attempts) from None
+            raise ChatError("bad-response", f"reply is not JSON: {exc}", attempts=attempts, body=body) from None
         try:
             choice = data["choices"][0]
             content = choice["message"].get("content")
         except (KeyError, IndexError, TypeError, AttributeError):
-            raise ChatError("bad-response", "reply has no choices[0].message", attempts=attempts) from None
+            raise ChatError("bad-response", "reply has no choices[0].message", attempts=attempts, body=body) from None
         if content is None:
             content = ""
         if not isinstance(content, str):
-            raise ChatError("bad-response", "choices[0].message.content is not text", attempts=attempts)
+            raise ChatError("bad-response", "choices[0].message.content is not text", attempts=attempts, body=body)
         usage = data.get("usage") if isinstance(data.get("usage"), dict) else None
         model = data.get("model") if isinstance(data.get("model"), str) else None
         return ChatReply(content, model, choice.get("finish_reason") if isinstance(choice, dict) else None, usage, attempts, seconds, data)
