@@ -173,7 +173,11 @@ class ChatClient:
                 exc.attempts = attempt + 1
                 self.on_event({"event": "error", "kind": exc.kind, "status": exc.status, "message": str(exc), "attempt": attempt + 1, "final": True})
                 raise
-            reply = self._reply(raw, attempt + 1, time.monotonic() - t0)
+            try:
+                reply = self._reply(raw, attempt + 1, time.monotonic() - t0)
+            except ChatError as exc:  # a malformed body: reported like any other failure
+                self.on_event({"event": "error", "kind": exc.kind, "status": exc.status, "message": str(exc), "attempt": attempt + 1, "final": True})
+                raise
             self.on_event({"event": "response", "attempt": attempt + 1, "seconds": round(reply.seconds, 3), "model": reply.model,
                            "finish_reason": reply.finish_reason, "usage": reply.usage, "content": reply.content})
             return reply
