@@ -1,8 +1,11 @@
 """Fixtures for the LLM tests: the recorded responses, and a fake
-OpenAI-compatible server on 127.0.0.1 (never the network)."""
+OpenAI-compatible server on 127.0.0.1 (never the network). This folder is put
+on sys.path so the evolve tests can share their scripted model
+(``evolve_script.py``)."""
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import pytest
@@ -10,6 +13,8 @@ import pytest
 from hdsl.llm.fake_server import FakeChatServer
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "llm"
+if str(Path(__file__).resolve().parent) not in sys.path:
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 
 @pytest.fixture
