@@ -24,6 +24,9 @@ Write new defender heuristics with a language model, safely.
             with their diagnostics for repair
   screen    compile the accepted candidates next to the shipped library and
             evaluate them on small cells
+  evolve    grow the library round after round: prompt with the library's
+            scoreboard, generate, screen each candidate by what it adds to the
+            library's teams, keep only what helps (a resumable run folder)
 
 What a model writes is only ever parsed, checked and compiled as hdsl: no text
 of a response reaches eval, exec, import or a shell.
@@ -37,6 +40,7 @@ examples:
   OPENAI_API_KEY=... hdslc llm generate --model gpt-4o-mini --n 5 --max-repairs 2
   hdslc llm generate --model qwen2.5-coder --base-url http://127.0.0.1:8080/v1
   hdslc llm screen llm_accepted --cells 1x1,2x2 --episodes 64
+  hdslc llm evolve --model qwen2.5-coder --base-url http://127.0.0.1:8080/v1 --out runs/evolve
   hdslc grammar --format gbnf > hdsl.gbnf            constrained decoding (llama.cpp)
 """
 
@@ -130,7 +134,81 @@ def add_parser(sub: Any) -> None:
     add_output_flags(s)
     s.set_defaults(func=run, llm_func=_screen)
 
+    _add_evolve(sp)
+
     p.set_defaults(func=run, llm_func=None, _llm_parser=p)
+
+
+EVOLVE_EPILOG = """\
+examples:
+  hdslc llm evolve --model qwen2.5-coder --base-url http://127.0.0.1:8080/v1 --out runs/ev   (llama.cpp's llama-server)
+  OPENAI_API_KEY=sk-... hdslc llm evolve --model gpt-4o-mini --out runs/ev --rounds 5 --max-requests 80
+  hdslc llm evolve --config evolve.toml --out runs/ev --json
+  (kill it and run the same command again: it resumes, replaying the stored replies;
+   --rounds and --max-requests may be raised to extend a finished run)
+
+exit status: 0 when something was kept, 1 when nothing was, 2 on a usage, settings,
+IO or run-folder error.
+"""
+
+
+def _fraction(text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+
+
+def _add_evolve(sp: Any) -> None:
+    e = sp.add_parser("evolve", help="grow the library with a model, keeping only the heuristics that help (resumable)",
+                      description="Each round: build a prompt from the library's scoreboard (how often the best teams of a "
+                                  "short GA use each heuristic, the cells where they win least, the most used sources), ask "
+                                  "for N heuristics, ingest and repair them, screen each by its marginal value to the library "
+                                  "(a short Stage 1 GA with the library plus the candidate against the library alone, common "
+                                  "random numbers, a paired interval on the lift), and keep those whose lift is significant, "
+                                  "in OUT/library/ with their provenance. Every reply is stored as it arrives; OUT/index.html "
+                                  "is the report. Settings come from --config (TOML), then the flags.",
+                      epilog=EVOLVE_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    e.add_argument("--out", required=True, metavar="RUN", help="the run folder (created, or resumed)")
+    e.add_argument("--config", metavar="FILE", help="a TOML file of settings (top-level loop settings, [endpoint], [screen]); flags override it")
+    e.add_argument("--model", metavar="M", help="the model name the endpoint expects")
+    e.add_argument("--base-url", metavar="URL", help="the endpoint's base URL (default: $OPENAI_BASE_URL, else https://api.openai.com/v1)")
+    e.add_argument("--api-key-env", metavar="VAR", help="environment variable holding the API key (default OPENAI_API_KEY; optional for local servers)")
+    g = e.add_argument_group("the loop's budget")
+    g.add_argument("--rounds", type=positive_int, metavar="N", help="rounds (default 3)")
+    g.add_argument("--candidates", type=positive_int, metavar="N", help="heuristics asked for, and screened at most, per round (default 5)")
+    g.add_argument("--max-repairs", type=count_int, metavar="K", help="repair rounds per rejected candidate (default 2)")
+    g.add_argument("--max-requests", type=positive_int, metavar="N", help="hard cap on HTTP requests sent, repairs and retries included, across resumes (default 100)")
+    g.add_argument("--temperature", type=_fraction, metavar="T", help="sampling temperature (default 0.7)")
+    g.add_argument("--base", metavar="LIB", help="the base library: shipped (default), shipped names and/or folders, comma-separated")
+    g.add_argument("--top", type=count_int, metavar="N", help="the most used heuristics quoted in full in the prompt (default 3)")
+    n = e.add_argument_group("the endpoint (may change when resuming)")
+    n.add_argument("--timeout", type=_seconds, metavar="S", help="seconds per request (default 120)")
+    n.add_argument("--retries", type=count_int, metavar="R", help="retries per request on timeouts, 429, 5xx, connection errors (default 4)")
+    n.add_argument("--retry-delay", type=_delay, metavar="S", help="first backoff delay, doubled each retry (default 1 s, at most 30 s)")
+    c = e.add_argument_group("the marginal screen")
+    c.add_argument("--cells", metavar="RxB,...", help="cells screened, reds x blues (default 2x3,3x4,4x6)")
+    c.add_argument("--population", type=positive_int, metavar="N", help="GA population (default 32)")
+    c.add_argument("--generations", type=positive_int, metavar="N", help="GA generations (default 6)")
+    c.add_argument("--episodes", type=positive_int, metavar="N", help="episodes per fitness evaluation (default 16)")
+    c.add_argument("--heldout", type=positive_int, metavar="N", help="held-out episodes the top teams are measured on (default 128)")
+    c.add_argument("--replicates", type=positive_int, metavar="N", help="GA runs per arm and cell, at least 2 (default 2)")
+    c.add_argument("--seed", type=count_int, metavar="S", help="seed; round k's episodes come from seed + k (default 0)")
+    c.add_argument("--confidence", type=_fraction, metavar="C", help="confidence of the paired interval (default 0.95)")
+    c.add_argument("--bootstrap", type=positive_int, metavar="N", help="bootstrap resamples (default 2000)")
+    c.add_argument("--scenario", metavar="NAME", help="the simulator's scenario (default wide-ring)")
+    add_output_flags(e)
+    e.set_defaults(func=run, llm_func=_evolve)
+
+
+_EVOLVE_FLAGS = {  # argparse dest -> dotted setting
+    "model": "model", "rounds": "rounds", "candidates": "candidates", "max_repairs": "max_repairs", "max_requests": "max_requests",
+    "temperature": "temperature", "base": "base", "top": "top", "base_url": "endpoint.base_url", "api_key_env": "endpoint.api_key_env",
+    "timeout": "endpoint.timeout", "retries": "endpoint.retries", "retry_delay": "endpoint.retry_delay", "cells": "screen.cells",
+    "population": "screen.population", "generations": "screen.generations", "episodes": "screen.episodes",
+    "heldout": "screen.heldout_episodes", "replicates": "screen.replicates", "seed": "screen.seed",
+    "confidence": "screen.confidence", "bootstrap": "screen.bootstrap", "scenario": "screen.scenario",
+}
 
 
 def run(args: argparse.Namespace, ui: Any) -> int:
@@ -462,3 +540,95 @@ def _screen(args, ui) -> int:
             t.add_row(_text(r.name), Text(r.origin, style="cyan" if r.origin == "candidate" else ""), *(f"{w:.3f}" for w in r.win_rates))
         ui.table(t)
     return EXIT_DIAGNOSTICS if bad_files else EXIT_OK
+
+
+# ------------------------------------------------------------------ evolve
+
+
+def _round_table(summary: dict, kept: list, rejected: list):
+    from rich.table import Table
+    from rich.text import Text
+
+    t = Table(title=f"round {summary['round']}: {summary['asked']} asked, {summary['answered']} answered, "
+                    f"{summary['accepted']} accepted, {summary['screened']} screened, {summary['kept']} kept; "
+                    f"{summary['requests']} requests, {summary['episodes']:,} episodes", title_justify="left")
+    t.add_column("candidate", no_wrap=True)
+    t.add_column("decision", no_wrap=True)
+    t.add_column("lift [interval]", justify="right", no_wrap=True)
+    t.add_column("pick", justify="right")
+    t.add_column("detail", overflow="fold")
+    for c in kept + rejected:
+        lift = f"{c['lift']:+.3f} [{c['lo']:+.3f}, {c['hi']:+.3f}]" if "lift" in c else ""
+        pick = f"{c['pick_rate']:.0%}" if "pick_rate" in c else ""
+        detail = c.get("detail") or ""
+        t.add_row(_text(c.get("name") or "—"), Text(c["reason"], style="green" if c["reason"] == "kept" else "red" if c["reason"] == "hurts" else "yellow"),
+                  lift, pick, _text(detail))
+    return t
+
+
+def _summary_table(result):
+    from rich.table import Table
+
+    t = Table(title=f"hdslc llm evolve: {len(result.kept)} kept in {len(result.rounds)} rounds; {result.requests} of at most "
+                    f"{result.max_requests} requests; {result.episodes:,} episodes", title_justify="left")
+    for col in ("round", "asked", "accepted", "screened", "kept", "rejected, by reason", "best lift", "requests"):
+        t.add_column(col, justify="right" if col not in ("rejected, by reason", "best lift") else "left")
+    for r in result.rounds:
+        best = r.get("best")
+        t.add_row(str(r["round"]), str(r["asked"]), str(r["accepted"]), str(r["screened"]), str(r["kept"]),
+                  _text(", ".join(f"{n} {why}" for why, n in sorted(r["rejected"].items())) or "—"),
+                  _text(f"{best['name']} {best['lift']:+.3f} [{best['lo']:+.3f}, {best['hi']:+.3f}]" if best else "—"),
+                  str(r["requests"]) + (" (cap)" if r.get("cap_reached") else ""))
+    return t
+
+
+def _evolve(args, ui) -> int:
+    from hdsl.llm.evolve import evolve_library, load_settings
+
+    overrides = {dotted: getattr(args, dest) for dest, dotted in _EVOLVE_FLAGS.items() if getattr(args, dest) is not None}
+    if args.config is not None and not Path(args.config).is_file():
+        raise UsageError(f"--config {args.config}: no such file")
+    settings = load_settings(args.config, overrides)  # ConfigError: exit 2, naming the flag or the file's setting
+    from hdsl.runtime.compile_cache import use_compile_cache
+    from hdsl.runtime.devices import use_cpu_cores
+
+    use_cpu_cores()  # before anything starts JAX: the screen's evaluation uses every core
+    use_compile_cache()
+
+    def progress(event: str, **info) -> None:
+        if ui.json or ui.quiet:
+            return
+        if event == "round":
+            ui.info(f"round {info['round']} of {info['rounds']}: library of {info['library']} heuristics")
+        elif event == "request":
+            ui.info(f"  → request {info['sent']} (round {info['round']}, #{info['seq']}, attempt {info['attempt']})")
+        elif event == "retry":
+            ui.error(f"  {info.get('kind')}: {info.get('message')}; retrying in {info.get('delay_s', 0):.3g} s")
+        elif event == "error":
+            ui.error(f"  request failed: {info.get('message')}")
+        elif event == "replay":
+            ui.info(f"  ↺ stored reply {info['seq']} of round {info['round']} ({info.get('status')})")
+        elif event == "candidate":
+            ui.info(f"  candidate{' (repair ' + str(info['repair']) + ')' if info.get('repair') else ''}: "
+                    f"{info.get('status')} {info.get('name') or ''}")
+        elif event == "screen":
+            ui.info(f"  screening {len(info['candidates'])} candidate(s) against a library of {info['library']} "
+                    f"({'round ' + str(info['round']) if info['round'] else 'the base library alone'})")
+        elif event == "screen-progress" and info.get("args") == ["start"]:
+            ui.info(f"    {info.get('runs')} GA runs, {info.get('episodes', 0):,} episodes")
+        elif event == "round-done":
+            ui.table(_round_table(info["summary"], info["kept"], info["rejected"]))
+        elif event == "warning":
+            ui.error(f"warning: {info.get('message')}")
+        elif event == "stopped":
+            ui.error(f"stopped: {info['reason']} ({info['sent']} requests sent)")
+
+    result = evolve_library(settings, args.out, progress=progress)
+    if ui.json:
+        ui.emit_json(result.to_json())
+    else:
+        ui.table(_summary_table(result))
+        line = (f"{len(result.kept)} kept ({', '.join(c['name'] for c in result.kept) or 'none'}), {len(result.rejected)} rejected; "
+                f"{result.requests} requests; report: {result.report}")
+        (ui.out if result.kept else ui.error)(line) if not ui.quiet or not result.kept else None
+    return EXIT_OK if result.kept else EXIT_DIAGNOSTICS
