@@ -4,7 +4,7 @@ and the GA-DP pipeline that composes them into large drone defences.
 ``import hdsl`` gives the public API (``hdsl/api.py``; reference in
 ``docs/api.md``): ``load``, ``check``, ``compile``, ``team``, ``simulate``,
 ``render``, ``config``, ``evolve``, ``allocate``, ``run``, the LLM tooling
-(``prompt``, ``ingest``, ``generate``), the exception root ``HdslError``
+(``prompt``, ``ingest``, ``generate``, ``evolve_library``), the exception root ``HdslError``
 with its two branches ``UserError`` and ``InternalError``, and the classes
 and exceptions the reference names (``hdsl.TeamError``, ``hdsl.SimConfig``,
 ``hdsl.Cause``, ...). Importing it is cheap: JAX and the compiler load on

@@ -20,8 +20,8 @@ The pieces, in the order of a study::
     best = hdsl.allocate(s1["ptable"]["p"], reds=10, blues=13, top=3)  # Stage 2
     results = hdsl.run(cfg, "runs/full")            # Stages 1-4 and the baselines
 
-``hdsl.prompt``, ``hdsl.ingest`` and ``hdsl.generate`` are the LLM tooling
-(docs/llm.md). docs/api.md is generated from these docstrings
+``hdsl.prompt``, ``hdsl.ingest``, ``hdsl.generate`` and ``hdsl.evolve_library``
+are the LLM tooling (docs/llm.md). docs/api.md is generated from these docstrings
 (``python -m hdsl.docs_api``).
 """
 
@@ -42,6 +42,7 @@ if TYPE_CHECKING:  # pragma: no cover - types only; the imports are deferred at 
     from hdsl.runtime.chromosome import Chromosome
     from hdsl.runtime.config import SimConfig
     from hdsl.runtime.dp import Allocation
+    from hdsl.llm.evolve import EvolveResult, EvolveSettings
     from hdsl.llm.generate import GenerateReport
     from hdsl.llm.ingest import Outcome as IngestOutcome
     from hdsl.runtime.render import Trace
@@ -608,6 +609,60 @@ def generate(base_url: str, model: str, out_dir: PathLike, *, api_key: str | Non
     return _generate(client, ing, prompt(task, n), n=n, max_repairs=max_repairs, source=f"{base_url} conversation")
 
 
+def _dotted(settings: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """{"screen": {"population": 16}} and {"screen.population": 16} alike -> {"screen.population": 16}."""
+    out: dict[str, Any] = {}
+    for k, v in settings.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, Mapping):
+            out.update(_dotted(v, key + "."))
+        else:
+            out[key] = v
+    return out
+
+
+def evolve_library(out: PathLike, model: str | None = None, *, base_url: str | None = None,
+                   settings: EvolveSettings | Mapping[str, Any] | None = None, config: PathLike | None = None,
+                   api_key: str | None = None, progress: Progress | None = None) -> EvolveResult:
+    """Grow the library with a language model and keep only what helps (what
+    ``hdslc llm evolve`` runs; docs/llm.md): round after round, a prompt built from
+    the library's scoreboard, new heuristics from the OpenAI-compatible endpoint at
+    ``base_url`` (ingested and repaired as ``generate`` does), each screened by its
+    marginal value to the library (``hdsl.runtime.marginal.marginal_screen``), the
+    helpful ones kept in ``out/library/``. ``out`` is a resumable run folder: run
+    again to resume, a stored reply is never asked again. ``settings``: an
+    ``EvolveSettings``, or a mapping over ``config`` (a TOML file), nested
+    (``{"screen": {"population": 16}}``) or dotted (``{"screen.population": 16}``),
+    e.g. ``rounds``, ``candidates``, ``max_repairs``, ``max_requests`` (a hard cap on
+    HTTP requests), ``base`` (``"shipped"``, shipped names or folders). Call
+    ``use_cpu_cores()`` and ``use_compile_cache()`` first, as ``hdslc`` does. Returns an
+    ``EvolveResult`` (``kept``, ``rejected`` with reasons, ``rounds``, ``requests``,
+    ``report``: the page ``out/index.html``). Raises ``UserError`` (``ConfigError``,
+    ``StorageError``) for bad settings or a run folder made otherwise; never for
+    what a model or a server sends."""
+    from hdsl.llm.evolve import EvolveSettings, evolve_library as _evolve, load_settings
+
+    if isinstance(settings, EvolveSettings):
+        if config is not None:
+            raise UserError("evolve_library: give settings as an EvolveSettings or a config file with a mapping, not both")
+        data = settings.to_dict()
+        if model is not None:
+            data["model"] = model
+        if base_url is not None:
+            data["endpoint"]["base_url"] = base_url
+        resolved = load_settings(None, _dotted(data))
+    elif settings is None or isinstance(settings, Mapping):
+        over = _dotted(settings or {})
+        if model is not None:
+            over["model"] = model
+        if base_url is not None:
+            over["endpoint.base_url"] = base_url
+        resolved = load_settings(config, over)
+    else:
+        raise UserError(f"settings must be an EvolveSettings or a mapping, got {type(settings).__name__}")
+    return _evolve(resolved, out, api_key=api_key, progress=progress)
+
+
 # The classes and exceptions the docstrings name, from the modules that define them;
 # imported on first use (``hdsl.TeamError``), so ``import hdsl`` stays cheap.
 _LAZY = {
@@ -617,6 +672,7 @@ _LAZY = {
     "DiagnosticError": "hdsl.dsl.diagnostics", "TeamError": "hdsl.runtime.teams", "ConfigError": "hdsl.runtime.config",
     "TableError": "hdsl.runtime.dp", "InfeasibleError": "hdsl.runtime.dp", "ArgumentError": "hdsl.runtime.dp",
     "StorageError": "hdsl.runtime.storage", "DistributedError": "hdsl.runtime.distributed",
+    "EvolveSettings": "hdsl.llm.evolve", "EvolveResult": "hdsl.llm.evolve",
 }
 
 
@@ -635,6 +691,6 @@ def __getattr__(name: str) -> Any:
 __all__ = [
     "load", "check", "compile", "attacker", "source", "certify", "example_view", "reference_act",
     "config", "use_cpu_cores", "use_compile_cache", "launch", "leave", "team", "simulate", "difficulty", "render", "evolve", "allocate", "load_ptable", "run",
-    "prompt", "ingest", "generate",
+    "prompt", "ingest", "generate", "evolve_library",
     "Library", "Simulation", "Rendering", "HdslError", "UserError", "InternalError", *_LAZY,
 ]

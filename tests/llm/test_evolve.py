@@ -323,3 +323,111 @@ def test_the_evolve_modules_never_evaluate_or_run_text():
         code = "\n".join(line.split("#")[0] for line in (src / name).read_text().splitlines())
         code = re.sub(r'"""[\s\S]*?"""', "", code)
         assert not forbidden.search(code), (name, forbidden.search(code))
+
+
+# ------------------------------------------------------------------ the command line (stub screen)
+
+
+@pytest.fixture
+def cli(fake_server, tmp_path, monkeypatch, capsys):
+    """cli(*flags, script=...) -> (exit code, stdout, stderr) of `hdslc llm evolve` in this process."""
+    import hdsl.llm.evolve as E
+
+    monkeypatch.setenv("HDSL_CPU_DEVICES", "1")  # as JAX's default: this process's other tests are not changed
+    screen = StubScreen()
+    monkeypatch.setattr(E, "_default_screen", lambda: screen)
+
+    def go(*flags, script=reply, out=None):
+        server = fake_server(script)
+        argv = ["llm", "evolve", "--out", str(out or tmp_path / "run"), "--model", "fake-model", "--base-url", server.base_url]
+        for k, v in TINY.items():
+            if k not in ("endpoint.retry_delay",):
+                argv += [f"--{FLAGS[k]}", str(v)]
+        code = main(argv + list(flags))
+        cap = capsys.readouterr()
+        return code, cap.out, cap.err
+
+    return go
+
+
+from hdsl.llm.evolve import FLAGS  # noqa: E402  (the flag of each setting)
+
+
+def test_cli_keeps_and_prints_a_table_per_round(cli, tmp_path):
+    code, out, err = cli()
+    assert code == 0, err
+    assert "round 1: 4 asked, 5 answered, 3 accepted, 3 screened, 2 kept; 3 requests" in out
+    assert "hdslc llm evolve: 2 kept in 2 rounds; 6 of at most 100 requests" in out
+    assert "2 kept (lead_nearest, ring_hold), 7 rejected; 6 requests; report:" in out
+    assert "did-not-check" in out and "request-failed" in out and "Traceback" not in err
+    code, out, err = cli("--json")  # again: replayed, the same answer as JSON
+    data = json.loads(out)
+    assert code == 0 and [c["name"] for c in data["kept"]] == ["lead_nearest", "ring_hold"] and data["requests"] == 6
+
+
+def test_cli_exits_1_when_nothing_is_kept(cli):
+    code, out, err = cli("--rounds", "1", script=lambda req, n: Reply("```hdsl\nheuristic mine {\n    seek target\n}\n```\n"))
+    assert code == 1 and "0 kept (none)" in err
+
+
+def test_cli_usage_errors_exit_2_with_a_message(cli, tmp_path):
+    for flags, words in ((["--population", "1"], "--population: screen.population: Input should be greater than or equal to 2"),
+                         (["--cells", "3"], "--cells: screen.cells: expected cells like 2x3,3x4"),
+                         (["--replicates", "1"], "--replicates: screen.replicates"),
+                         (["--base", "nope"], "base: 'nope' is neither 'shipped', a shipped heuristic"),
+                         (["--scenario", "moon"], "--scenario: screen.scenario: unknown scenario 'moon'"),
+                         (["--config", str(tmp_path / "none.toml")], "--config"),
+                         (["--rounds", "0"], "argument --rounds: expected a positive integer")):
+        code, out, err = cli(*flags)
+        assert code == 2 and words in err and "Traceback" not in err, (flags, err)
+    toml = tmp_path / "e.toml"
+    toml.write_text('rounds = 2\n[screen]\npopulaton = 8\n')
+    code, _, err = cli("--config", str(toml))
+    assert code == 2 and f"{toml}: screen.populaton: unknown setting" in err
+    (tmp_path / "file").write_text("x")
+    code, _, err = cli(out=tmp_path / "file" / "run")
+    assert code == 2 and "is not a directory" in err and "Traceback" not in err
+
+
+def test_cli_refuses_a_changed_or_corrupt_folder(cli, tmp_path):
+    assert cli("--rounds", "1")[0] == 0
+    code, _, err = cli("--rounds", "1", "--generations", "3")
+    assert code == 2 and "screen.generations is 2 in the folder, 3 now" in err
+    code, _, err = cli("--rounds", "1", "--timeout", "7", "--retries", "1")  # the endpoint may change
+    assert code == 0, err
+    dec = tmp_path / "run" / "round-01" / "decisions.json"
+    saved = dec.read_text()
+    dec.write_text(saved[:40])
+    code, _, err = cli("--rounds", "1")
+    assert code == 2 and "decisions.json: corrupt JSON at line" in err and "delete it to redo that step" in err
+    assert "Traceback" not in err and (tmp_path / "run" / "library" / "lead_nearest.hdsl").exists()  # nothing lost
+    dec.write_text(saved)
+    (tmp_path / "run" / "evolve.json").write_text('{"format": "something else"}')
+    code, _, err = cli("--rounds", "1")
+    assert code == 2 and "not an hdslc llm evolve run folder" in err
+
+
+def test_the_api(fake_server, tmp_path, monkeypatch):
+    import hdsl
+    import hdsl.llm.evolve as E
+
+    monkeypatch.setattr(E, "_default_screen", lambda: StubScreen())
+    server = fake_server(reply)
+    nested = {"rounds": 1, "candidates": 4, "base": ["straight", "circle"], "endpoint": {"retries": 0},
+              "screen": {"cells": ["2x3"], "population": 8, "generations": 2, "episodes": 4, "heldout_episodes": 64, "replicates": 3}}
+    result = hdsl.evolve_library(tmp_path / "run", "fake-model", base_url=server.base_url, settings=nested)
+    assert isinstance(result, hdsl.EvolveResult) and names(result.kept) == ["lead_nearest", "ring_hold"]
+    s = hdsl.EvolveSettings.model_validate({"model": "other", **nested})
+    again = hdsl.evolve_library(tmp_path / "run", "fake-model", base_url=server.base_url, settings=s)
+    assert names(again.kept) == names(result.kept) and len(server.requests) == 3
+    with pytest.raises(hdsl.ConfigError, match="screen.population"):
+        hdsl.evolve_library(tmp_path / "x", "m", base_url=server.base_url, settings={"screen.population": 0})
+    with pytest.raises(hdsl.UserError, match="settings must be"):
+        hdsl.evolve_library(tmp_path / "x", "m", settings=[1])
+
+
+def test_the_screen_cells_bound_is_the_marginal_screen_s():
+    from hdsl.llm.evolve import MAX_SCREEN_CELL
+    from hdsl.runtime.marginal import MAX_BLUES, MAX_REDS
+
+    assert MAX_SCREEN_CELL == MAX_REDS == MAX_BLUES
