@@ -70,6 +70,7 @@ from hdsl.llm.runlog import RunLog
 from hdsl.runtime.storage import StorageError, read_json, write_json, write_text
 
 FORMAT = "hdsl-evolve/1"
+LOCK = ".lock"  # held by the session using the folder (filelock: released when the process dies)
 MAX_SCREEN_CELL = 16  # hdsl/runtime/marginal.py's MAX_REDS, MAX_BLUES
 Progress = Callable[..., None]  # progress(event: str, **info)
 
@@ -378,7 +379,7 @@ class RunFolder:
             if want["budget"] != budget:
                 write_json(mf, {**have, "budget": want["budget"]})
         else:
-            if d.exists() and any(d.iterdir()):
+            if d.exists() and any(p.name != LOCK for p in d.iterdir()):
                 raise StorageError(f"{d}: exists and is not an hdslc llm evolve run folder; refusing to write into it")
             write_json(mf, {**want, "created": _now()})
         folder = cls(d)
@@ -1033,16 +1034,36 @@ def evolve_library(settings: EvolveSettings, out: str | os.PathLike, *, api_key:
     base = resolve_base(settings.base)
     if api_key is None and "api.openai.com" in base_url:
         raise UserError(f"no API key: set ${settings.endpoint.api_key_env} (or --api-key-env VAR), or give --base-url of a local server")
-    folder = RunFolder.open(out, settings, base)
-    lock = FileLock(str(folder.path / ".lock"))
+    from hdsl.runtime.storage import check_folder
+
+    path = Path(out)
+    check_folder(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise StorageError(f"{path}: cannot create: {exc.strerror or exc}") from None
+    lock = FileLock(str(path / LOCK))
     try:
         lock.acquire(timeout=0)
     except Timeout:
-        raise StorageError(f"{folder.path}: another hdslc llm evolve is running in this folder") from None
+        raise StorageError(f"{path}: another hdslc llm evolve is running in this folder") from None
+    except OSError as exc:
+        raise StorageError(f"{path}: cannot write there: {exc.strerror or exc}") from None
+    try:
+        return _session(settings, path, base, api_key, screen, progress)
+    except OSError as exc:  # a write or read of the run folder failed: what is there stays
+        raise StorageError(f"{path}: {getattr(exc, 'filename', None) or ''} {exc.strerror or exc} (earlier results are untouched)") from None
+    finally:
+        lock.release()
+
+
+def _session(settings: EvolveSettings, path: Path, base: BaseLibrary, api_key: str | None, screen: ScreenFn | None,
+             progress: Progress) -> EvolveResult:
+    """One session of a run folder, under its lock."""
+    folder = RunFolder.open(path, settings, base)
     try:
         log = RunLog(folder.path / "log.jsonl", secrets=(api_key,) if api_key else ())
     except OSError as exc:
-        lock.release()
         raise StorageError(f"{folder.path / 'log.jsonl'}: cannot write the run log: {exc.strerror or exc}") from None
     result = EvolveResult(folder.path, max_requests=settings.max_requests)
     try:
@@ -1074,7 +1095,6 @@ def evolve_library(settings: EvolveSettings, out: str | os.PathLike, *, api_key:
         return result
     finally:
         log.close()
-        lock.release()
 
 
 __all__ = ["BUDGET", "FORMAT", "REASONS", "BaseLibrary", "EndpointSettings", "EvolveResult", "EvolveSettings", "RecordingClient",

@@ -431,3 +431,14 @@ def test_the_screen_cells_bound_is_the_marginal_screen_s():
     from hdsl.runtime.marginal import MAX_BLUES, MAX_REDS
 
     assert MAX_SCREEN_CELL == MAX_REDS == MAX_BLUES
+
+
+def test_a_folder_in_use_is_refused(run, tmp_path):
+    from filelock import FileLock
+
+    (tmp_path / "run").mkdir()
+    with FileLock(str(tmp_path / "run" / ".lock")):
+        with pytest.raises(StorageError, match="another hdslc llm evolve is running in this folder"):
+            run(rounds=1)
+    result, _, _ = run(rounds=1)  # free again
+    assert names(result.kept) == ["lead_nearest", "ring_hold"]
