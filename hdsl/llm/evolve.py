@@ -858,8 +858,8 @@ class _Loop:
             def glog(e: dict) -> None:
                 self.log({**e, "round": k})
                 if e.get("event") == "candidate":
-                    self.progress("candidate", round=k, name=e.get("name"), status=e.get("status"), reason=e.get("reason"),
-                                  repair=e.get("round"))
+                    self.progress("candidate", round=k, name=e.get("name") or f"({e.get('where')})", status=e.get("status"),
+                                  reason=e.get("reason"), repair=e.get("round"))
 
             report = generate(client, ing, prompt, n=self.s.candidates, max_repairs=self.s.max_repairs,
                               source=f"hdslc llm evolve round {k}", log=glog)

@@ -15,6 +15,7 @@ import base64
 import html
 import io
 import json
+import re
 from pathlib import Path
 from typing import Any
 
@@ -111,6 +112,11 @@ def _per_cell(per: Any) -> str:
     return _table(("cell", "P without", "P with", "lift [interval]", "pick rate"), rows)
 
 
+def _printable(text: str) -> str:
+    """Control characters (a binary reply's) written as \\xNN."""
+    return re.sub(r"[\x00-\x08\x0b-\x1f\x7f]", lambda m: f"\\x{ord(m.group()):02x}", text)
+
+
 def _pre(text: Any) -> str:
     return f"<pre>{_E(str(text))}</pre>" if text else ""
 
@@ -129,7 +135,7 @@ def write_report(folder: Path, settings, result, base) -> Path:
                      _E(f"{best['name']} {best['lift']:+.3f} [{best['lo']:+.3f}, {best['hi']:+.3f}]") if best else "—",
                      r["requests"], f"{r['episodes']:,}", "cap reached" if r.get("cap_reached") else ""])
     rounds_table = _table(("round", "asked", "answered", "accepted", "screened", "kept", "rejected, by reason", "best lift",
-                           "requests", "episodes", ""), rows)
+                           "requests", "episodes", "note"), rows)
     kept = []
     for c in result.kept:
         per_text = _per_cell(c.get("per_cell"))
@@ -147,7 +153,7 @@ def write_report(folder: Path, settings, result, base) -> Path:
     for k in range(1, len(result.rounds) + 1):
         d = json.loads((folder / f"round-{k:02d}" / "decisions.json").read_text(encoding="utf-8"))
         for e in d.get("errors", []):
-            errors.append([k, _E(str(e.get("kind"))), _E(str(e.get("message"))[:300]), _E(str(e.get("body") or "")[:200])])
+            errors.append([k, _E(str(e.get("kind"))), _E(_printable(str(e.get("message")))[:300]), _E(_printable(str(e.get("body") or ""))[:200])])
     sc0 = folder / "round-00" / "screen.json"
     board = ""
     if sc0.exists():
@@ -159,8 +165,10 @@ def write_report(folder: Path, settings, result, base) -> Path:
                        [[_E(n), f"{100 * use.get(n, 0.0):.0f}%"] for n in sorted(base.names, key=lambda n: -use.get(n, 0.0))])
         cells = base_cells(data.get("base") or {})
         if cells:
-            board += _table(("cell", "P of the best team"), [[f"{r}x{b}", f"{p:.3f}"] for r, b, p in cells])
+            board += _table(("cell", "P: held-out win rate of the top teams"), [[f"{r}x{b}", f"{p:.3f}"] for r, b, p in cells])
     s = settings
+    shown = s.to_dict()
+    shown["screen"]["cells"] = [f"{r}x{b}" for r, b in s.screen.cells]
     stopped = f" The loop stopped early: {_E(result.stopped)}." if result.stopped else ""
     fig_html = "".join(f'<figure><img src="{src}" alt="{_E(cap.split(":")[0])}"><figcaption>{_E(cap)}</figcaption></figure>' for src, cap in figs)
     page = f"""<!doctype html><html><head><meta charset="utf-8"><title>hdslc llm evolve report</title>
@@ -186,7 +194,7 @@ random numbers; the best teams are measured on {s.screen.heldout_episodes} held-
 {reasons}
 <h2>Failed requests</h2>{_table(('round', 'kind', 'message', 'reply (start)'), errors) if errors else '<p>None.</p>'}
 <h2>The base library, measured alone before round 1</h2>{board or '<p>Not measured.</p>'}
-<h2>Settings</h2>{_pre(json.dumps(s.to_dict(), indent=2))}
+<h2>Settings</h2>{_pre(json.dumps(shown, indent=2))}
 </body></html>"""
     path = folder / "index.html"
     write_text(path, page)

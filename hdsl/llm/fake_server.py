@@ -38,7 +38,7 @@ def chat_body(content: str, model: str = "fake-model") -> bytes:
 
 
 class FakeChatServer:
-    def __init__(self, script: Callable[[dict, int], Reply] | Sequence[Reply]):
+    def __init__(self, script: Callable[[dict, int], Reply] | Sequence[Reply], port: int = 0):
         if not callable(script):
             replies = list(script)
 
@@ -46,6 +46,7 @@ class FakeChatServer:
                 return _replies[n] if n < len(_replies) else Reply(status=500, raw=b'{"error": {"message": "fake server: script exhausted"}}')
 
         self.script = script
+        self.port = port  # 0: a free port
         self.requests: list[dict] = []  # {"path", "headers", "body"} of each request
         self._lock = threading.Lock()
         self._server: ThreadingHTTPServer | None = None
@@ -94,7 +95,7 @@ class FakeChatServer:
                 except (BrokenPipeError, ConnectionResetError):  # the client gave up (a timeout test)
                     pass
 
-        self._server = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
+        self._server = ThreadingHTTPServer(("127.0.0.1", self.port), Handler)
         self._server.daemon_threads = True
         self._thread = threading.Thread(target=self._server.serve_forever, kwargs={"poll_interval": 0.02}, name="fake-chat-server", daemon=True)
         self._thread.start()

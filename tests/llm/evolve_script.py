@@ -140,3 +140,15 @@ class StubScreen:
                         "verdict": verdict, "per_cell": [{"cell": x["cell"], "with": 0.2, "without": 0.1, "lift": lift} for x in cells]})
         usage = {n: round(1 / len(base), 6) for n in base}
         return {"base": {"names": list(base), "usage": usage, "cells": cells, "top10": 0.1}, "candidates": out, "episodes": 100 * (1 + len(candidates))}
+
+
+if __name__ == "__main__":  # serve this script on 127.0.0.1 (docs/llm.md's measured run): python tests/llm/evolve_script.py PORT
+    import sys
+    import time
+
+    from hdsl.llm.fake_server import FakeChatServer
+
+    with FakeChatServer(reply, port=int(sys.argv[1]) if len(sys.argv) > 1 else 8765) as server:
+        print(f"serving the scripted model at {server.base_url}", flush=True)
+        while True:
+            time.sleep(3600)
