@@ -1032,6 +1032,12 @@ def evolve_library(settings: EvolveSettings, out: str | os.PathLike, *, api_key:
     except ValueError as exc:
         raise UserError(f"endpoint.base_url: {exc}") from None
     base = resolve_base(settings.base)
+    most = len(base.names) + settings.rounds * settings.candidates  # the library's largest size, before the last screen
+    if settings.screen.population < most + 1:
+        raise UserError(f"screen.population: {settings.screen.population} cannot hold the screen's one seed team per heuristic "
+                        f"for a library that may reach {most} heuristics plus a candidate ({len(base.names)} in the base, "
+                        f"+ up to {settings.candidates} kept in each of {settings.rounds} rounds): raise --population to "
+                        f"{most + 1}, or ask for fewer --rounds or --candidates")
     if api_key is None and "api.openai.com" in base_url:
         raise UserError(f"no API key: set ${settings.endpoint.api_key_env} (or --api-key-env VAR), or give --base-url of a local server")
     from hdsl.runtime.storage import check_folder

@@ -13,12 +13,13 @@ import pytest
 
 from evolve_script import GARBAGE, StubScreen, reply
 from hdsl.cli import main
+from hdsl.dsl.errors import UserError
 from hdsl.llm.evolve import RunFolder, evolve_library, load_settings
 from hdsl.llm.fake_server import Reply
 from hdsl.runtime.storage import StorageError
 
 TINY = {"rounds": 2, "candidates": 4, "max_repairs": 2, "base": "straight,circle", "endpoint.retries": 0,
-        "endpoint.retry_delay": 0.0, "endpoint.timeout": 5.0, "screen.cells": "2x3", "screen.population": 8,
+        "endpoint.retry_delay": 0.0, "endpoint.timeout": 5.0, "screen.cells": "2x3", "screen.population": 24,
         "screen.generations": 2, "screen.episodes": 4, "screen.heldout_episodes": 64, "screen.replicates": 3}
 
 
@@ -100,7 +101,7 @@ def test_kept_files_carry_their_provenance_and_check(run, tmp_path, capsys):
     assert text == result.kept[0]["file_text"]
     for words in ("# provenance: written by a language model", "#   model: fake-model", "#   round: 1",
                   f"#   prompt sha256: {sha}", "#   lift: +0.3000 [+0.2500, +0.3500] in P (95% paired interval), cells 2x3",
-                  "#   pick rate: 0.500", "#   screen: population 8, generations 2, episodes 4, held-out 64, replicates 3, seed 1",
+                  "#   pick rate: 0.500", "#   screen: population 24, generations 2, episodes 4, held-out 64, replicates 3, seed 1",
                   "# Lead the nearest attacker", "heuristic lead_nearest {"):
         assert words in text, words
     files = [str(p) for p in sorted((out / "library").glob("*.hdsl"))]
@@ -220,7 +221,7 @@ def test_a_crash_before_screening_resumes_without_asking_again(run, tmp_path):
 
 def test_a_changed_setting_is_refused(run, tmp_path):
     run(rounds=1)
-    with pytest.raises(StorageError, match=r"screen\.population is 8 in the folder, 16 now"):
+    with pytest.raises(StorageError, match=r"screen\.population is 24 in the folder, 16 now"):
         run(rounds=1, **{"screen.population": 16})
     with pytest.raises(StorageError, match="another base library"):
         run(rounds=1, base="straight")
@@ -272,7 +273,7 @@ def test_the_run_folder_records_everything(run, tmp_path):
             assert (out / f"round-0{k}" / f).is_file(), (k, f)
     manifest = json.loads((out / "evolve.json").read_text())
     assert manifest["format"] == "hdsl-evolve/1" and manifest["budget"] == {"rounds": 2, "max_requests": 100}
-    assert "endpoint" not in manifest["settings"] and manifest["settings"]["screen"]["population"] == 8
+    assert "endpoint" not in manifest["settings"] and manifest["settings"]["screen"]["population"] == 24
     assert isinstance(RunFolder(out).sent, int)
 
 
@@ -442,3 +443,8 @@ def test_a_folder_in_use_is_refused(run, tmp_path):
             run(rounds=1)
     result, _, _ = run(rounds=1)  # free again
     assert names(result.kept) == ["lead_nearest", "ring_hold"]
+
+
+def test_the_population_must_hold_a_seed_team_per_heuristic(run):
+    with pytest.raises(UserError, match="screen.population: 8 cannot hold .* may reach 10 heuristics plus a candidate"):
+        run(**{"screen.population": 8})  # 2 base + 2 rounds x 4
