@@ -400,6 +400,40 @@ def difficulty(blue: HeuristicTable | None = None, *, red: HeuristicTable | None
                             population=population, episodes=episodes, seed=seed)
 
 
+def marginal_screen(table: HeuristicTable, candidates: Sequence[str], *, base: Sequence[str] | None = None,
+                    red: HeuristicTable | None = None, sim: SimConfig | None = None, settings: Any = None,
+                    progress: Any = None) -> Any:
+    """What each candidate adds to a library (``hdslc llm screen --marginal``; docs/llm.md,
+    "Marginal screening"): on a few small cells, a short Stage 1 GA with the ``base``
+    programs of ``table`` alone and with base + each candidate, on common random numbers,
+    and the lift in held-out P with a paired interval that includes the GA's run-to-run
+    variation. ``table`` holds the base and every candidate (e.g.
+    ``hdsl.compile("cands/", builtin=True)``); ``base`` defaults to every program of
+    ``table`` that is not a candidate. ``settings``: a
+    ``hdsl.runtime.marginal.MarginalSettings`` or a mapping of its fields (cells,
+    population, generations, episodes, heldout_episodes, replicates, seed). Returns a
+    ``MarginalResult`` (``candidates``: each a ``CandidateLift`` with lift, lo, hi,
+    pick_rate, verdict; ``base``: the library's own scoreboard; ``episodes``). Raises
+    ``UserError`` for an unknown name or bad settings."""
+    from hdsl.runtime.marginal import MarginalSettings, marginal_screen as _screen
+
+    table = _table(table, "heuristic", "table")
+    if isinstance(candidates, str):
+        candidates = [candidates]
+    candidates = list(candidates)
+    base = [n for n in table.names if n not in candidates] if base is None else list(base)
+    if settings is None or isinstance(settings, Mapping):
+        try:
+            settings = MarginalSettings(**dict(settings or {}))
+        except TypeError as exc:
+            raise UserError(f"settings: {exc}") from None
+    elif not isinstance(settings, MarginalSettings):
+        raise UserError(f"settings must be a MarginalSettings or a mapping, got {type(settings).__name__}")
+    settings.check()
+    return _screen(table, base, candidates, _sim(sim), attacker() if red is None else _table(red, "attacker", "red"),
+                   settings, progress=progress)
+
+
 @dataclass(frozen=True)
 class Rendering:
     """One recorded episode and the pictures drawn from it. ``trace.cause`` is an
@@ -691,6 +725,6 @@ def __getattr__(name: str) -> Any:
 __all__ = [
     "load", "check", "compile", "attacker", "source", "certify", "example_view", "reference_act",
     "config", "use_cpu_cores", "use_compile_cache", "launch", "leave", "team", "simulate", "difficulty", "render", "evolve", "allocate", "load_ptable", "run",
-    "prompt", "ingest", "generate", "evolve_library",
+    "prompt", "ingest", "generate", "marginal_screen", "evolve_library",
     "Library", "Simulation", "Rendering", "HdslError", "UserError", "InternalError", *_LAZY,
 ]

@@ -177,3 +177,20 @@ def test_the_bootstrap_measures_the_replicates_spread_without_shrinking_it():
     assert boots.shape == (4000, 1)
     assert np.std(boots[:, 0], ddof=1) == pytest.approx(0.1, rel=0.05)
     assert np.mean(boots[:, 0]) == pytest.approx(0.3, abs=0.01)
+
+
+def test_the_api_wrapper_gives_the_same_screen(table, strong_screen):
+    import hdsl
+
+    from_api = hdsl.marginal_screen(table, "hunter", base=WEAK, settings=SMALL)
+    assert [c.to_json() for c in from_api.candidates] == [c.to_json() for c in strong_screen.candidates]
+    assert from_api.base == strong_screen.base
+    # a mapping of settings, and the default base (every program that is not a candidate)
+    as_map = {f: getattr(SMALL, f) for f in ("cells", "population", "generations", "episodes", "heldout_episodes",
+                                             "replicates", "bootstrap")}
+    with pytest.raises(hdsl.UserError, match="settings"):
+        hdsl.marginal_screen(table, ["hunter"], settings={**as_map, "populaton": 8})
+    with pytest.raises(hdsl.UserError, match="table"):
+        hdsl.marginal_screen("straight.hdsl", ["hunter"])
+    with pytest.raises(hdsl.UserError, match="missing"):
+        hdsl.marginal_screen(table, ["missing"], settings=as_map)
