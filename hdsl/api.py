@@ -410,7 +410,7 @@ def marginal_screen(table: HeuristicTable, candidates: Sequence[str], *, base: S
     variation. ``table`` holds the base and every candidate (e.g.
     ``hdsl.compile("cands/", builtin=True)``); ``base`` defaults to every program of
     ``table`` that is not a candidate. ``settings``: a
-    ``hdsl.runtime.marginal.MarginalSettings`` or a mapping of its fields (cells,
+    ``MarginalSettings`` or a mapping of its fields (cells,
     population, generations, episodes, heldout_episodes, replicates, seed). Returns a
     ``MarginalResult`` (``candidates``: each a ``CandidateLift`` with lift, lo, hi,
     pick_rate, verdict; ``base``: the library's own scoreboard; ``episodes``). Raises
@@ -707,6 +707,8 @@ _LAZY = {
     "TableError": "hdsl.runtime.dp", "InfeasibleError": "hdsl.runtime.dp", "ArgumentError": "hdsl.runtime.dp",
     "StorageError": "hdsl.runtime.storage", "DistributedError": "hdsl.runtime.distributed",
     "EvolveSettings": "hdsl.llm.evolve", "EvolveResult": "hdsl.llm.evolve",
+    "MarginalSettings": "hdsl.runtime.marginal", "MarginalResult": "hdsl.runtime.marginal",
+    "CandidateLift": "hdsl.runtime.marginal", "MarginalError": "hdsl.runtime.marginal",
 }
 
 
