@@ -95,21 +95,46 @@ def scale_section(run: Path) -> list[str]:
     """Every finished scenario of a run beyond the grid: the full pipeline ones (RUN/pipeline/*) and those run
     without baselines by bench/stage4_ablation.py (RUN/ablation/VARIANT/*, the variant named in the table)."""
     cfg = json.loads((run / "config.json").read_text())
-    out = ["| R | B | B/R | how | random best | GA baseline best | Stage 3 top-10% / best | Stage 4 top-10% / best | S4 − S3, top-10% | seconds |",
-           "|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|"]
+    out = ["| R | B | B/R | how | random top-10% / best | GA baseline top-10% / best | Stage 3 top-10% / best | Stage 4 top-10% / best | seconds |",
+           "|---:|---:|---:|---|---:|---:|---:|---:|---:|"]
+    diffs = ["| R | B/R | statistic | S3 − GA | S4 − GA | S3 − random | S4 − random | S4 − S3 |", "|---:|---:|---|---:|---:|---:|---:|---:|"]
     files = sorted(run.glob("pipeline/*/result.json")) + sorted(run.glob("ablation/*/*/result.json"))
     for f in files:
         res = json.loads(f.read_text())
-        m = res["methods"]
+        m, c = res["methods"], res["comparisons"]
         how = "hdslc run" if f.parent.parent.name == "pipeline" else f"ablation, {f.parent.parent.name}"
-        base = {k: f"{m[k]['best']:.3f}" if k in m else "not run" for k in ("random", "ga")}
-        out.append(f"| {res['reds']} | {res['blues']} | {res['blues'] / res['reds']:g} | {how} | {base['random']} | {base['ga']} | "
-                   f"{m['stage3']['top10_mean']:.3f} / {m['stage3']['best']:.3f} | {m['stage4']['top10_mean']:.3f} / {m['stage4']['best']:.3f} | "
-                   f"{_diff(res['comparisons']['stage4-stage3']['top10'])} | {res['seconds']:.0f} |")
+        pair = {k: f"{m[k]['top10_mean']:.3f} / {m[k]['best']:.3f}" if k in m else "not run" for k in ("random", "ga", "stage3", "stage4")}
+        ratio = res["blues"] / res["reds"]
+        out.append(f"| {res['reds']} | {res['blues']} | {ratio:g} | {how} | {pair['random']} | {pair['ga']} | {pair['stage3']} | "
+                   f"{pair['stage4']} | {res['seconds']:.0f} |")
+        for stat, label in (("best", "best"), ("top10", "top-10%")):
+            cells = [_diff(c[k][stat]) if k in c else "not measured" for k in
+                     ("stage3-ga", "stage4-ga", "stage3-random", "stage4-random", "stage4-stage3")]
+            diffs.append(f"| {res['reds']} | {ratio:g} | {label} | " + " | ".join(cells) + " |")
     pc = cfg["pipeline"]
-    out += ["", f"Settings: the grid preset's, with `pipeline.rounds = {pc['rounds']}`, `pipeline.heldout_episodes = "
-                f"{pc['heldout_episodes']}` and `pipeline.validation_episodes = {pc['validation_episodes']}`; Stage 1 reused "
-                "from the grid run."]
+    return out + ["", "Paired differences on the same held-out episodes (95% paired bootstrap; > / < : the interval lies above / "
+                  "below 0, ≈ : it contains 0):", "", *diffs, "",
+                  f"Settings: the grid preset's (`pipeline.rounds = {pc['rounds']}`, `pipeline.heldout_episodes = "
+                  f"{pc['heldout_episodes']}`, `pipeline.validation_episodes = {pc['validation_episodes']}`), Stage 1 reused "
+                  "from the grid run (the same seed and Stage 1 settings give the same Stage 1)."]
+
+
+def paper_ga_section(rows: dict, estimate: dict | None) -> list[str]:
+    """bench/paper_ga.py's output: the paper-budget flat GA beside the run's Stages 3-4 (and its time estimate)."""
+    out = []
+    if estimate:
+        out += ["| scenario | seconds a generation | episodes / s | estimated hours (all generations) |", "|---|---:|---:|---:|"]
+        out += [f"| {k} | {v['generation_s']:.1f} | {v['episodes_per_s']:,} | {v['estimated_hours']:.2f} |"
+                for k, v in estimate["scenarios"].items()]
+        out.append("")
+    if rows:
+        out += ["| scenario | paper GA top-10% / best | Stage 3 top-10% / best | Stage 4 top-10% / best | S3 − paper GA, best | "
+                "S4 − paper GA, best | GA hours |", "|---|---:|---:|---:|---:|---:|---:|"]
+        for k, v in rows.items():
+            m, c = v["methods"], v["comparisons"]
+            pair = {n: f"{m[n]['top10_mean']:.3f} / {m[n]['best']:.3f}" for n in ("ga_paper", "stage3", "stage4")}
+            out.append(f"| {k} | {pair['ga_paper']} | {pair['stage3']} | {pair['stage4']} | {_diff(c['stage3-ga_paper']['best'])} | "
+                       f"{_diff(c['stage4-ga_paper']['best'])} | {v['ga_seconds'] / 3600:.2f} |")
     return out
 
 
@@ -118,6 +143,8 @@ def main(argv=None) -> int:
     ap.add_argument("run", type=Path)
     ap.add_argument("--ablation", type=Path)
     ap.add_argument("--scale", type=Path)
+    ap.add_argument("--paper-ga", type=Path, help="RUN/paper_ga: bench/paper_ga.py's finished scenarios")
+    ap.add_argument("--paper-ga-estimate", type=Path, help="the JSON of `bench/paper_ga.py --estimate --json`")
     ap.add_argument("--command", default="hdslc run --preset grid --out runs/grid")
     ap.add_argument("--notes", type=Path, help="a Markdown file of notes (how it was run, commit, load) placed under the title")
     ap.add_argument("--out", type=Path, default=ROOT)
@@ -125,6 +152,9 @@ def main(argv=None) -> int:
     try:
         cfg, summary, results = _load(args.run)
         abl = json.loads(args.ablation.read_text()) if args.ablation else None
+        est = json.loads(args.paper_ga_estimate.read_text()) if args.paper_ga_estimate else None
+        paper_ga = ({f.parent.name: json.loads(f.read_text()) for f in sorted(args.paper_ga.glob("*/result.json"))}
+                    if args.paper_ga else {})
     except (OSError, ValueError, KeyError) as exc:
         print(f"make_results: {exc}", file=sys.stderr)
         return 2
@@ -183,6 +213,15 @@ def main(argv=None) -> int:
                   *ablation_section(abl), ""]
     if args.scale:
         lines += ["## Beyond the paper: R = 50 and R = 100", "", *scale_section(args.scale), ""]
+    if est or paper_ga:
+        g = (est or next(iter(paper_ga.values()), {})).get("ga") or {}
+        lines += ["## The paper's flat GA at the paper's budget", "",
+                  "`python bench/paper_ga.py --run RUN --scenarios 10x1.5,20x1.5` runs the Stage 1 GA directly on the large "
+                  f"scenario with population {g.get('population', 1024)}, {g.get('generations', 128)} generations and "
+                  f"{g.get('episodes', 128)} episodes an evaluation, resumable per generation, then chooses and measures it like "
+                  "every method of the run, on the run's validation and held-out episodes, beside the run's own Stage 3 and "
+                  "Stage 4 (measured again in the same call, to the run's numbers).", "",
+                  *paper_ga_section(paper_ga, est), ""]
     (args.out / "results.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
     print(f"wrote {args.out / 'results.md'}")
     return 0
