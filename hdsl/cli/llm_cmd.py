@@ -223,16 +223,6 @@ def _add_evolve(sp: Any) -> None:
     e.set_defaults(func=run, llm_func=_evolve)
 
 
-_EVOLVE_FLAGS = {  # argparse dest -> dotted setting
-    "model": "model", "rounds": "rounds", "candidates": "candidates", "max_repairs": "max_repairs", "max_requests": "max_requests",
-    "temperature": "temperature", "base": "base", "top": "top", "base_url": "endpoint.base_url", "api_key_env": "endpoint.api_key_env",
-    "timeout": "endpoint.timeout", "retries": "endpoint.retries", "retry_delay": "endpoint.retry_delay", "cells": "screen.cells",
-    "population": "screen.population", "generations": "screen.generations", "episodes": "screen.episodes",
-    "heldout": "screen.heldout_episodes", "replicates": "screen.replicates", "seed": "screen.seed",
-    "confidence": "screen.confidence", "bootstrap": "screen.bootstrap", "scenario": "screen.scenario",
-}
-
-
 def run(args: argparse.Namespace, ui: Any) -> int:
     if args.llm_func is None:
         args._llm_parser.print_help(sys.stderr)
@@ -751,9 +741,11 @@ def _summary_table(result):
 
 
 def _evolve(args, ui) -> int:
-    from hdsl.llm.evolve import evolve_library, load_settings
+    from hdsl.llm.evolve import FLAGS, evolve_library, load_settings
 
-    overrides = {dotted: getattr(args, dest) for dest, dotted in _EVOLVE_FLAGS.items() if getattr(args, dest) is not None}
+    # each setting's flag (evolve.FLAGS) names its argparse dest: --max-repairs is args.max_repairs
+    dests = {flag.replace("-", "_"): dotted for dotted, flag in FLAGS.items()}
+    overrides = {dotted: getattr(args, dest) for dest, dotted in dests.items() if getattr(args, dest) is not None}
     if args.config is not None and not Path(args.config).is_file():
         raise UsageError(f"--config {args.config}: no such file")
     settings = load_settings(args.config, overrides)  # ConfigError: exit 2, naming the flag or the file's setting
