@@ -97,17 +97,6 @@ def _setup(cfg, gcfg, blue, red, reds, ratio):
     return blues, ev, params, scenario_keys(cfg.seed, reds, blues)
 
 
-def _pipeline_evaluator(cfg, blue, red):
-    """The evaluator `hdslc run` measures with (its batch sizes: a 1024-wide batch would pad every small shortlist)."""
-    from hdsl.runtime.sim import Tables
-    from hdsl.runtime.stage1 import Evaluator
-
-    pc = cfg.pipeline
-    pop = max(pc.population, pc.baseline_population, cfg.ga.population)
-    items = min(cfg.stage1.chunk, pop * max(pc.episodes, cfg.ga.episodes))
-    return Evaluator(Tables(blue, red), cfg.sim, pop=pop, items=items, slots=items)
-
-
 def _estimate(cfg, gcfg, blue, red, run, reds, ratio, quiet) -> dict:
     import tempfile
 
@@ -136,7 +125,9 @@ def _run(cfg, gcfg, blue, red, run, reds, ratio, quiet) -> dict:
 
     from hdsl.runtime import ga, selection
     from hdsl.runtime.library import load_libraries
+    from hdsl.runtime.pipeline import pipeline_evaluator
     from hdsl.runtime.rounds import load_rounds
+    from hdsl.runtime.sim import Tables
     from hdsl.runtime.stage1 import evolve
     from hdsl.runtime.stage4 import Stage4State, populations
     from hdsl.runtime.storage import read_json, write_json
@@ -169,7 +160,8 @@ def _run(cfg, gcfg, blue, red, run, reds, ratio, quiet) -> dict:
     trained = {"ga_paper": (gstate.population, np.rint(fit * gcfg.episodes), np.full(len(fit), gcfg.episodes)),
                **populations(state)}
     sizes = {"ga_paper": gcfg.population, "stage3": pc.population, "stage4": pc.population}
-    results, outcomes, _ = selection.measure(_pipeline_evaluator(cfg, blue, red), keys, trained, sizes, pc.validation_episodes, pc.heldout_episodes)
+    measure_ev = pipeline_evaluator(cfg, Tables(blue, red))  # the run's batch sizes: a 1024-wide batch would pad small shortlists
+    results, outcomes, _ = selection.measure(measure_ev, keys, trained, sizes, pc.validation_episodes, pc.heldout_episodes)
     ref = read_json(scen / "result.json")["methods"]
     comparisons = {}
     for i, name in enumerate(("stage3", "stage4")):

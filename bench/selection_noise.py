@@ -39,11 +39,10 @@ def main(argv=None) -> int:
     from hdsl.runtime import ga, selection
     from hdsl.runtime.chromosome import take
     from hdsl.runtime.library import load_libraries
-    from hdsl.runtime.pipeline import scenario_blues, scenario_keys
+    from hdsl.runtime.pipeline import pipeline_evaluator, scenario_blues, scenario_keys
     from hdsl.runtime.rounds import load_rounds
     from hdsl.runtime.runconfig import RunConfig
     from hdsl.runtime.sim import Tables
-    from hdsl.runtime.stage1 import Evaluator
     from hdsl.runtime.stage4 import Stage4State, populations
 
     run = Path(args.run)
@@ -61,9 +60,7 @@ def main(argv=None) -> int:
     domains = ga.GAParams(mutation=cfg.ga.mutation, n_heuristics=len(blue.names), n_warehouses=len(cfg.sim.warehouses))
     state = load_rounds(run / "pipeline" / f"R{reds}_B{blues}" / "rounds.npz", cfg.scenario_digest(),
                         Stage4State(libs, reds=reds, sampling=pc.sampling, ga=domains))
-    pop = max(pc.population, pc.baseline_population, cfg.ga.population)
-    items = min(cfg.stage1.chunk, pop * max(pc.episodes, cfg.ga.episodes))
-    ev = Evaluator(Tables(blue, red), cfg.sim, pop=pop, items=items, slots=items)
+    ev = pipeline_evaluator(cfg, Tables(blue, red))  # the run's own batch sizes
     keys = scenario_keys(cfg.seed, reds, blues)
     fresh_key = jax.random.fold_in(keys["heldout"], 999_999)  # no stage plays these
     out = {"run": str(run), "reds": reds, "blues": blues, "episodes": args.episodes, "methods": {}}

@@ -121,6 +121,14 @@ def run_scenario(cfg: RunConfig, table, evaluator: Evaluator, libs_stage1: dict,
     return res
 
 
+def pipeline_evaluator(cfg: RunConfig, tables) -> Evaluator:
+    """The evaluator a scenario's stages and baselines share: batches as wide as the largest population
+    any of them plays, work lists as long as its largest generation (at most stage1.chunk)."""
+    pc = cfg.pipeline
+    pop = max(pc.population, pc.baseline_population, cfg.ga.population)
+    items = min(cfg.stage1.chunk, pop * max(pc.episodes, cfg.ga.episodes))
+    return Evaluator(tables, cfg.sim, pop=pop, items=items, slots=items)
+
 
 def run_pipeline(cfg: RunConfig, table, red_table, run_dir: Path, progress=None) -> dict:
     """Every scenario of the grid (pipeline.reds x pipeline.ratios) on Stage 1's products in run_dir/stage1."""
@@ -128,8 +136,6 @@ def run_pipeline(cfg: RunConfig, table, red_table, run_dir: Path, progress=None)
 
     tables = Tables(table, red_table)
     pc = cfg.pipeline
-    pop = max(pc.population, pc.baseline_population, cfg.ga.population)
-    items = min(cfg.stage1.chunk, pop * max(pc.episodes, cfg.ga.episodes))
     libs = load_libraries(run_dir / "stage1", table.hash)
     if not libs:
         raise StorageError(f"{run_dir / 'stage1'}: no Stage 1 libraries; run Stage 1 first")
@@ -140,7 +146,7 @@ def run_pipeline(cfg: RunConfig, table, red_table, run_dir: Path, progress=None)
             blues = scenario_blues(reds, ratio)
             if progress:
                 progress("scenario", reds=reds, blues=blues, ratio=ratio)
-            evaluator = Evaluator(tables, cfg.sim, pop=pop, items=items, slots=items)
+            evaluator = pipeline_evaluator(cfg, tables)
             out[(reds, ratio)] = run_scenario(cfg, table, evaluator, libs, p_heldout, reds, blues,
                                               run_dir / "pipeline" / f"R{reds}_B{blues}", progress)
     return out
