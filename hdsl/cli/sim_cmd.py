@@ -12,6 +12,7 @@ examples:
   hdslc sim --reds 3 --team "predictive_interception:0, threat_level_assessment:1, circle:2"
   hdslc sim --reds 10 --blues 15 --random --seed 4 --out runs/sim
   hdslc sim --reds 5 --team-file team.json --no-gif
+  hdslc sim --reds 3 --team "proportional_navigation:0, pincer:1, backstop:2" --heuristics examples/heuristics
 team.json: {"agents": [{"heuristic": "chase", "warehouse": 0, "params": {"pick": 1}}, ...],
             "groups": [5]}   (reds per squad; each agent may name its "squad")
 """
@@ -30,6 +31,7 @@ def add_parser(sub) -> None:
     p.add_argument("--out", default="runs/sim", metavar="DIR", help="where the pictures go (default runs/sim)")
     p.add_argument("--no-gif", action="store_true", help="skip the animation")
     p.add_argument("--config", metavar="FILE", help="a TOML run config ([sim] is used)")
+    p.add_argument("--heuristics", action="append", default=[], metavar="DIR", help="extra .hdsl heuristics folder (repeatable)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE", help="e.g. --set sim.dt=0.05")
     add_output_flags(p)
     p.set_defaults(func=run)
@@ -40,14 +42,17 @@ def run(args, ui) -> int:
         raise UsageError("--reds must be between 1 and 1000")
     if args.random and (args.blues is None or not 1 <= args.blues <= 1000):
         raise UsageError("--random needs --blues N (1..1000)")
+    from hdsl.cli._files import collect
     from hdsl.cli._run_common import load_tables
     from hdsl.runtime.runconfig import load_run_config
     from hdsl.runtime.storage import check_folder
 
+    if args.heuristics:
+        collect(list(args.heuristics))  # UsageError: no such file or folder, or no .hdsl files in it
     check_folder(args.out)  # a file in the way of --out: refused before anything is compiled
 
     cfg = load_run_config(None, args.config, args.overrides)  # a ConfigError exits 2 (hdsl.cli.exit_status)
-    blue, red = load_tables(cfg)
+    blue, red = load_tables(cfg, args.heuristics)
     from hdsl.runtime.compile_cache import use_compile_cache
 
     use_compile_cache()  # before the first compilation; CompileCacheError exits 2

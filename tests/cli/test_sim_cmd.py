@@ -36,3 +36,20 @@ def test_sim_team_errors_are_located(tmp_path, capsys):
         bad.write_text(team)
         assert main(["sim", "--reds", "3", "--team-file", str(bad), "--out", str(tmp_path)]) == 2, team
         assert want in capsys.readouterr().err, team
+
+
+def test_sim_loads_extra_heuristics(tmp_path, capsys):
+    """--heuristics DIR adds a folder's heuristics to the table, as hdslc run does; without it the name is unknown."""
+    from pathlib import Path
+
+    extra = tmp_path / "extra"
+    extra.mkdir()
+    src = Path(__file__).resolve().parents[2] / "examples" / "heuristics" / "pincer.hdsl"
+    (extra / "pincer.hdsl").write_text(src.read_text())
+    args = ["sim", "--reds", "2", "--team", "pincer:0, chase:1", "--no-gif", "--out", str(tmp_path / "sim")]
+    assert main(args) == 2
+    assert "unknown heuristic 'pincer'" in capsys.readouterr().err
+    assert main(args + ["--heuristics", str(extra), "--json"]) == 0
+    assert [a["heuristic"] for a in json.loads(capsys.readouterr().out)["team"]] == ["pincer", "chase"]
+    assert main(args + ["--heuristics", str(tmp_path / "missing")]) == 2  # refused before anything compiles
+    assert "missing: no such file or directory" in capsys.readouterr().err
