@@ -40,7 +40,7 @@ class Diagnostic:
     span: Span
     message: str
     code: str
-    severity: str = "error"  # "error" | "note"
+    severity: str = "error"  # "error" | "warning" (dsl/lint.py; never fails a build) | "note"
     notes: tuple[str, ...] = field(default=())
 
     def header(self) -> str:
@@ -105,12 +105,16 @@ def render_all(diags: Iterable[Diagnostic], sources: dict[str, str]) -> str:
 
 def summary(diags: Sequence[Diagnostic], n_files: int) -> str:
     errors = [d for d in diags if d.severity == "error"]
+    warnings = sum(d.severity == "warning" for d in diags)
+    warned = f", {warnings} warning{'s' * (warnings != 1)}" if warnings else ""
     if not errors:
+        if warnings:
+            return f"Success: no errors in {n_files} file{'s' * (n_files != 1)}{warned}"
         return f"Success: no issues found in {n_files} file{'s' * (n_files != 1)}"
     files = len({d.path for d in errors})
     return (
         f"Found {len(errors)} error{'s' * (len(errors) != 1)} in {files} "
-        f"file{'s' * (files != 1)} (checked {n_files} file{'s' * (n_files != 1)})"
+        f"file{'s' * (files != 1)} (checked {n_files} file{'s' * (n_files != 1)}{warned})"
     )
 
 

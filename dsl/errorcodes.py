@@ -1,4 +1,4 @@
-"""The registry of diagnostic codes: every ``[code]`` a diagnostic can carry.
+"""The registry of diagnostic codes: every ``[code]`` a diagnostic (error or warning) can carry.
 
 Each code is declared once with a one-line description and the phase that
 reports it (after mypy's ``errorcodes.py``). ``docs/language.md`` lists them,
@@ -12,7 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 #: The phases, in pipeline order.
-PHASES = ("read", "parse", "check", "link", "compile", "llm", "editor")
+PHASES = ("read", "parse", "check", "lint", "link", "compile", "llm", "editor")
 
 
 @dataclass(frozen=True)
@@ -45,6 +45,7 @@ _ALL = (
     ErrorCode("param-range", "a param's range empty, too wide or not finite, or its default outside it", "check"),
     ErrorCode("draw-scope", "a draw (fixed at spawn) that reads state which changes during the episode, or is not a number, bool or vec2", "check"),
     ErrorCode("random-scope", "a random builtin inside a per-element argument", "check"),
+    ErrorCode("unused", "a warning, never an error: a param, draw or let that the output does not depend on", "lint"),
     ErrorCode("not-hdsl", "a code block in a model's response that is Python, not hdsl", "llm"),
     ErrorCode("llm-policy", "a checked program that ingest refuses: an attacker, an over-long or non-snake_case name", "llm"),
     ErrorCode("internal", "the checker crashed: a bug in hdsl, reported as a diagnostic by the language server", "editor"),

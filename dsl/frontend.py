@@ -9,7 +9,8 @@ raises for a bad input: problems are diagnostics, returned as values.
     read_files(paths)      -> ([(path, text)], diagnostics)   unreadable / undecodable files
     check_text(text, path) -> (CheckedModule | None, diagnostics)    one file
     check_sources(items)   -> ([CheckedProgram], diagnostics)  several files, names unique across them
-    check_paths(paths, sources) -> FrontEnd                    all of the above
+    check_paths(paths, sources) -> FrontEnd                    all of the above, and the warnings
+    lint_programs(programs) -> [Diagnostic]                   warnings on clean programs (dsl/lint.py)
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from typing import Mapping, Sequence
 
 from hdsl.dsl.checker import CheckedModule, CheckedProgram, check
 from hdsl.dsl.diagnostics import NO_SPAN, Diagnostic, DiagnosticError
+from hdsl.dsl.lint import lint
 from hdsl.dsl.parser import decode, parse
 
 Source = tuple[str, str]  # (path, text)
@@ -28,17 +30,19 @@ Source = tuple[str, str]  # (path, text)
 @dataclass(frozen=True)
 class FrontEnd:
     """What the front end made of some files: the checked programs (in file order,
-    then declaration order), every diagnostic, and the text of every file read
-    (for rendering the diagnostics)."""
+    then declaration order), every error, the warnings on the programs that checked
+    clean (never a reason to fail a build), and the text of every file read (for
+    rendering the diagnostics)."""
 
     programs: tuple[CheckedProgram, ...]
     diagnostics: tuple[Diagnostic, ...]
     sources: Mapping[str, str] = field(default_factory=dict)
     n_files: int = 0
+    warnings: tuple[Diagnostic, ...] = ()
 
     @property
     def ok(self) -> bool:
-        """No diagnostics at all."""
+        """No errors (warnings do not count)."""
         return not self.diagnostics
 
     def raise_for_errors(self) -> None:
@@ -98,12 +102,17 @@ def check_sources(items: Sequence[Source], taken: Mapping[str, str] | None = Non
     return programs, diags
 
 
+def lint_programs(programs: Sequence[CheckedProgram]) -> list[Diagnostic]:
+    """The warnings (dsl/lint.py) on checked programs, in program order."""
+    return [w for cp in programs for w in lint(cp.program, cp.path)]
+
+
 def check_paths(paths: Sequence[str | Path] = (), sources: Sequence[Source] = ()) -> FrontEnd:
     """The whole front end over files and/or (path, text) sources, files first."""
     items, diags = read_files(paths)
     items = list(items) + [(str(p), t) for p, t in sources]
     programs, d = check_sources(items)
-    return FrontEnd(tuple(programs), tuple(diags + d), dict(items), len(paths) + len(sources))
+    return FrontEnd(tuple(programs), tuple(diags + d), dict(items), len(paths) + len(sources), tuple(lint_programs(programs)))
 
 
-__all__ = ["FrontEnd", "Source", "check_paths", "check_sources", "check_text", "read_files"]
+__all__ = ["FrontEnd", "Source", "check_paths", "check_sources", "check_text", "lint_programs", "read_files"]

@@ -58,7 +58,7 @@ Progress = Callable[..., None]  # progress(event: str, **info)
 
 @dataclass(frozen=True)
 class Library:
-    """Checked ``.hdsl`` programs and every diagnostic found on the way.
+    """Checked ``.hdsl`` programs, every error found on the way, and the warnings.
 
     ``programs`` are the programs that checked, in file then declaration order
     (a file with an error contributes none); ``diagnostics`` are values, never
@@ -84,6 +84,12 @@ class Library:
         return self.front.diagnostics
 
     @property
+    def warnings(self) -> tuple[Diagnostic, ...]:
+        """Warnings on the programs that checked (an unused param, draw or let: ``[unused]``).
+        They never make ``ok`` false or ``compile()`` fail; ``hdslc check --strict`` fails on them."""
+        return self.front.warnings
+
+    @property
     def sources(self) -> Mapping[str, str]:
         """The text of every file read, by path."""
         return self.front.sources
@@ -95,15 +101,16 @@ class Library:
 
     @property
     def ok(self) -> bool:
-        """True when there is no diagnostic."""
+        """True when there is no error (warnings do not count)."""
         return self.front.ok
 
     def report(self) -> str:
-        """The diagnostics rendered as ``hdslc check`` prints them, with its summary line."""
+        """The errors and warnings rendered as ``hdslc check`` prints them, with its summary line."""
         from hdsl.dsl.diagnostics import render, summary
 
-        lines = [render(d, self.sources.get(d.path)) for d in self.diagnostics]
-        return "\n".join(lines + [summary(list(self.diagnostics), self.front.n_files)])
+        diags = list(self.diagnostics) + list(self.warnings)
+        lines = [render(d, self.sources.get(d.path)) for d in diags]
+        return "\n".join(lines + [summary(diags, self.front.n_files)])
 
     def raise_for_errors(self) -> None:
         """Raise ``DiagnosticError`` (a ``UserError``) with every diagnostic, if any."""

@@ -36,7 +36,7 @@ def run(args, ui) -> int:
     from hdsl.dsl.diagnostics import render, summary
 
     files = collect(args.files, builtin=args.builtin, attackers=args.attackers)
-    programs, diags, sources = check_files(files)
+    programs, diags, sources, _warnings = check_files(files)  # warnings: hdslc check shows them
     if diags:
         for d in diags:
             ui.error(render(d, sources.get(d.path)))

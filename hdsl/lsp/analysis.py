@@ -30,20 +30,20 @@ from hdsl.dsl.types import AGENT_FIELDS, CONSTANTS, OBSERVATIONS, SELF_FIELDS, V
 
 @dataclass
 class CheckResult:
-    diagnostics: list[Diagnostic]
+    diagnostics: list[Diagnostic]  # the errors, then the warnings on programs that checked clean
     # program name -> binding name -> type, when the text checked clean (else None)
     binding_types: dict[str, dict[str, T]] | None
 
 
 def check_text(text: str, path: str) -> CheckResult:
     """``hdslc check`` on one in-memory file: the same functions, the same diagnostics."""
-    from hdsl.dsl.frontend import check_sources  # the front-end driver `hdslc check` runs (via check_paths)
+    from hdsl.dsl.frontend import check_sources, lint_programs  # the front-end driver `hdslc check` runs (via check_paths)
 
     programs, diags = check_sources([(path, text)])
     types = None
     if not diags:
         types = {cp.name: dict(cp.binding_types) for cp in programs}
-    return CheckResult(list(diags), types)
+    return CheckResult(list(diags) + lint_programs(programs), types)
 
 
 # ---------------------------------------------------------------- positions

@@ -154,7 +154,7 @@ class HdslServer(LanguageServer):
         return L.Diagnostic(
             range=rng,
             message=d.message,
-            severity=L.DiagnosticSeverity.Error if d.severity == "error" else L.DiagnosticSeverity.Information,
+            severity={"error": L.DiagnosticSeverity.Error, "warning": L.DiagnosticSeverity.Warning}.get(d.severity, L.DiagnosticSeverity.Information),
             code=d.code,
             source="hdslc",
             related_information=related or None,

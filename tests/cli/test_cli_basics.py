@@ -65,6 +65,21 @@ def test_check_json(files, capsys):
     assert {d["code"] for d in data["diagnostics"]} >= {"unknown-builtin", "type"}
 
 
+def test_check_warns_of_unused_bindings_and_strict_fails_on_them(tmp_path, capsys):
+    f = tmp_path / "spare.hdsl"
+    f.write_text(GOOD.replace("    seek q.pos", "    let spare = q.pos * 2.0\n    seek q.pos"))
+    assert main(["check", str(f)]) == 0
+    err, out = capsys.readouterr()[::-1]
+    assert f"{f}:6:9: warning: let 'spare' is never used  [unused]" in err
+    assert "Success: no errors in 1 file, 1 warning" in out
+    assert main(["check", "--strict", str(f)]) == 1
+    assert "no errors in 1 file, 1 warning" in capsys.readouterr().err
+    assert main(["check", "--json", str(f)]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["diagnostics"] == [] and [w["code"] for w in data["warnings"]] == ["unused"]
+    assert main(["compile", str(f), "-o", str(tmp_path / "spare.py")]) == 0  # a warning never stops a build
+
+
 @pytest.mark.parametrize("argv", [["frobnicate"], ["check", "/no/such/file.hdsl"], ["check"], ["compile", "--nonsense"], ["fmt", "--check", "--write", "x"]])
 def test_usage_errors_exit_2(argv, capsys):
     assert main(argv) == 2

@@ -52,7 +52,7 @@ def as_check(d: dict) -> dict:
     return {
         "line": r["start"]["line"] + 1, "col": r["start"]["character"] + 1,
         "end_line": r["end"]["line"] + 1, "end_col": r["end"]["character"] + 1,
-        "severity": {1: "error", 3: "note"}[d["severity"]],
+        "severity": {1: "error", 2: "warning", 3: "note"}[d["severity"]],
         "message": d["message"], "code": d["code"],
         "notes": [ri["message"] for ri in d.get("relatedInformation") or []],
     }
@@ -107,6 +107,19 @@ def test_diagnostics_are_those_of_hdslc_check(lsp, tmp_path, text):
     expected = hdslc_check_json(path)
     assert expected
     got = open_and_wait(lsp, path, text)
+    assert [as_check(d) for d in got] == [{k: v for k, v in e.items() if k != "path"} for e in expected]
+
+
+def test_unused_binding_is_a_warning_as_hdslc_check_prints_it(lsp, tmp_path):
+    text = GOOD.replace("    seek quarry.pos", "    let spare = eta * 2.0\n    seek quarry.pos")
+    path = tmp_path / "spare.hdsl"
+    path.write_text(text)
+    proc = subprocess.run([sys.executable, "-m", "hdsl", "check", "--json", str(path)], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr  # a warning does not fail the check
+    expected = json.loads(proc.stdout)["warnings"]
+    assert [w["code"] for w in expected] == ["unused"] and "'spare'" in expected[0]["message"]
+    got = open_and_wait(lsp, path, text)
+    assert [d["severity"] for d in got] == [2]  # DiagnosticSeverity.Warning
     assert [as_check(d) for d in got] == [{k: v for k, v in e.items() if k != "path"} for e in expected]
 
 
@@ -392,7 +405,8 @@ def test_server_answers_while_a_large_file_is_checked(lsp, tmp_path):
     h = lsp.request("textDocument/hover", {"textDocument": {"uri": uri_of(small)}, "position": dict(zip(("line", "character"), position_of(GOOD, "nearest(")))}, timeout=20)
     assert "nearest(set: agent set" in h["contents"]["value"]
     assert time.monotonic() - t0 < 20, "a correctness bound: requests are not stuck behind a check"
-    assert lsp.diagnostics(big_uri, version=1, timeout=120) == []
+    diags = lsp.diagnostics(big_uri, version=1, timeout=120)
+    assert len(diags) == 34_000 and {(d["severity"], d["code"]) for d in diags} == {(2, "unused")}  # no error: each let only warned of
     assert lsp.diagnostics(uri_of(small), version=1, timeout=120) == []
     syms = lsp.request("textDocument/documentSymbol", {"textDocument": {"uri": big_uri}}, timeout=60)
     assert len(syms[0]["children"]) == 34_001
