@@ -54,6 +54,9 @@ _DEFAULT_WAREHOUSES: tuple[Point, ...] = (
 #   step (swept), and turn rates 3 rad/s so that a deliberate interception still
 #   succeeds at that reach. Random and single-heuristic teams lose more, not
 #   less, as R grows at a fixed B/R.
+# * "paper-fit" (docs/simulator.md "The refit"): wide-ring with the reds 5%
+#   faster (speeds 0.084-0.126), the one of three probes whose GA baseline best
+#   at R = 10, B/R 1.5 came nearest the paper's 0.328 (wide-ring: 0.592).
 # * "dense-ring": the calibration before 2026-12, on cells up to 5 x 8 only
 #   (every swarm on the fixed ring, contact radii 0.015 tested at the end of each
 #   step). It gets easier as R grows beyond ~20 (random teams won 92% at R = 100,
@@ -66,6 +69,7 @@ SCENARIOS: dict[str, dict[str, Any]] = {
     },
     "dense-ring": {},
 }
+SCENARIOS["paper-fit"] = {**SCENARIOS["wide-ring"], "red_min_speed": 0.084, "red_max_speed": 0.126}
 SCENARIO_NAMES = tuple(SCENARIOS)
 
 
