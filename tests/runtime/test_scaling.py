@@ -1,4 +1,4 @@
-"""The default scenario gets no easier as the swarm grows: a cheap slice of the difficulty curve.
+"""The default scenario (and the refit, paper-fit) get no easier as the swarm grows: a cheap slice of the difficulty curve.
 
 `hdslc difficulty` measures the whole curve (R 5..100 x B/R 1.0, 1.3, 1.5);
 this slice -- a random population and `chase` at R = 10, 30, 60, B/R 1.5, on
@@ -32,8 +32,9 @@ def _slice(config: SimConfig, reds=(10, 30, 60)):
                             programs=["chase"], resamples=200)
 
 
-def test_the_default_scenario_gets_no_easier_as_it_grows():
-    rows = _slice(SimConfig())
+@pytest.mark.parametrize("scenario", ["wide-ring", "paper-fit"])  # the default and the refit (docs/simulator.md)
+def test_the_scaled_scenarios_get_no_easier_as_they_grow(scenario):
+    rows = _slice(SimConfig(scenario=scenario))
     rises = check_monotone(rows, policies=["random mean", "chase"])
     assert rises == [], [str(r) for r in rises]
     for row in rows:
