@@ -1,4 +1,4 @@
-"""Write docs/results.md (and docs/results/*.png) from finished runs, so the committed numbers are a real run's.
+"""Write docs/results.md (and docs/results/*.png) from finished runs, so the committed numbers are a real run's; --name writes another page (NAME.md, NAME/*.png).
 
     python docs/make_results.py RUN [--ablation ABLATION.json] [--scale SCALE_RUN] [--command "..."] [--out docs]
 
@@ -148,6 +148,8 @@ def main(argv=None) -> int:
     ap.add_argument("--command", default="hdslc run --preset grid --out runs/grid")
     ap.add_argument("--notes", type=Path, help="a Markdown file of notes (how it was run, commit, load) placed under the title")
     ap.add_argument("--out", type=Path, default=ROOT)
+    ap.add_argument("--name", default="results", help="the page NAME.md, its figures under NAME/ (default results)")
+    ap.add_argument("--title", default="Results: the paper's grid, reproduced")
     args = ap.parse_args(argv)
     try:
         cfg, summary, results = _load(args.run)
@@ -158,7 +160,7 @@ def main(argv=None) -> int:
     except (OSError, ValueError, KeyError) as exc:
         print(f"make_results: {exc}", file=sys.stderr)
         return 2
-    figs = args.out / "results"
+    figs = args.out / args.name
     figs.mkdir(parents=True, exist_ok=True)
     for src in ("report/fig5_heatmaps.png", "report/fig6_cooccurrence.png", "report/learning_curve.png", "stage1/heatmaps.png"):
         if (args.run / src).exists():
@@ -166,7 +168,7 @@ def main(argv=None) -> int:
                             if src.startswith("stage1") else figs / Path(src).name)
     comp, counts = comparison_section(results)
     pc = cfg["pipeline"]
-    lines = ["# Results: the paper's grid, reproduced", ""]
+    lines = [f"# {args.title}", ""]
     if args.notes:
         lines += [args.notes.read_text().strip(), ""]
     lines += [
@@ -189,7 +191,7 @@ def main(argv=None) -> int:
         *[f"| {k} | {v:,} |" for k, v in summary["budgets"].items()], "",
         "## Figure 5: the grid", "",
         *grid_section(results), "",
-        "![Figure 5](results/fig5_heatmaps.png)", "",
+        f"![Figure 5]({args.name}/fig5_heatmaps.png)", "",
         "## Paired comparisons", "",
         f"The ordering Stage 4 ≥ Stage 3 > GA baseline ≥ random (≥: the interval on the difference does not lie below 0; "
         f">: it lies above 0), on both the best and the top-10% mean, holds in **{counts['holds']} of {counts['n']}** scenarios. "
@@ -198,10 +200,10 @@ def main(argv=None) -> int:
         f"**{counts['strict_best']}** on the best.", "",
         *comp, "",
         "## Figure 6 and the learning curve", "",
-        "![Figure 6](results/fig6_cooccurrence.png)", "",
-        "![Learning curve](results/learning_curve.png)", "",
+        f"![Figure 6]({args.name}/fig6_cooccurrence.png)", "",
+        f"![Learning curve]({args.name}/learning_curve.png)", "",
         "Stage 1 (Figure 3):", "",
-        "![Stage 1](results/stage1_heatmaps.png)", "",
+        f"![Stage 1]({args.name}/stage1_heatmaps.png)", "",
     ]
     if abl:
         lines += ["## Stage 4 ablation", "",
@@ -222,8 +224,9 @@ def main(argv=None) -> int:
                   "every method of the run, on the run's validation and held-out episodes, beside the run's own Stage 3 and "
                   "Stage 4 (measured again in the same call, to the run's numbers).", "",
                   *paper_ga_section(paper_ga, est), ""]
-    (args.out / "results.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
-    print(f"wrote {args.out / 'results.md'}")
+    page = args.out / f"{args.name}.md"
+    page.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    print(f"wrote {page}")
     return 0
 
 
