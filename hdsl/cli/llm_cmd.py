@@ -218,7 +218,7 @@ def _add_evolve(sp: Any) -> None:
     c.add_argument("--seed", type=count_int, metavar="S", help="seed; round k's episodes come from seed + k (default 0)")
     c.add_argument("--confidence", type=_fraction, metavar="C", help="confidence of the paired interval (default 0.95)")
     c.add_argument("--bootstrap", type=positive_int, metavar="N", help="bootstrap resamples (default 2000)")
-    c.add_argument("--scenario", metavar="NAME", help="the simulator's scenario (default wide-ring)")
+    c.add_argument("--scenario", metavar="NAME", help="the simulator's named scenario (default: SimConfig's default)")
     add_output_flags(e)
     e.set_defaults(func=run, llm_func=_evolve)
 

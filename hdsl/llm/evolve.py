@@ -67,6 +67,7 @@ from hdsl.llm.generate import GenerateReport, Lineage, generate
 from hdsl.llm.ingest import ACCEPTED, DUPLICATE, IGNORED, REJECTED, DedupIndex, Ingester, Provenance, _guess_name
 from hdsl.llm.prompt import Scoreboard, ScoreRow, build_prompt, load_examples
 from hdsl.llm.runlog import RunLog
+from hdsl.runtime.config import DEFAULT_SCENARIO
 from hdsl.runtime.storage import StorageError, read_json, write_json, write_text
 
 FORMAT = "hdsl-evolve/1"
@@ -132,7 +133,7 @@ class ScreenSettings(_Settings):
     seed: int = Field(0, ge=0, lt=2**31, description="round k's episodes come from seed + k")
     confidence: float = Field(0.95, gt=0.5, lt=1.0, allow_inf_nan=False, description="the confidence of the paired interval on the lift")
     bootstrap: int = Field(2000, ge=100, le=1_000_000, description="paired bootstrap resamples for the interval")
-    scenario: str = Field("wide-ring", description="the simulator's named set of constants (SimConfig.scenario)")
+    scenario: str = Field(DEFAULT_SCENARIO, description="the simulator's named set of constants (SimConfig.scenario)")
 
     @field_validator("cells", mode="before")
     @classmethod
