@@ -95,12 +95,14 @@ def scale_section(run: Path) -> list[str]:
     """Every finished scenario of a run beyond the grid: the full pipeline ones (RUN/pipeline/*) and those run
     without baselines by bench/stage4_ablation.py (RUN/ablation/VARIANT/*, the variant named in the table)."""
     cfg = json.loads((run / "config.json").read_text())
-    out = ["| R | B | B/R | how | random top-10% / best | GA baseline top-10% / best | Stage 3 top-10% / best | Stage 4 top-10% / best | seconds |",
+    out = ["| R | B | B/R | how | random top-10% / best | GA baseline top-10% / best | Stage 3 top-10% / best | Stage 4 top-10% / best | s, last invocation |",
            "|---:|---:|---:|---|---:|---:|---:|---:|---:|"]
     diffs = ["| R | B/R | statistic | S3 − GA | S4 − GA | S3 − random | S4 − random | S4 − S3 |", "|---:|---:|---|---:|---:|---:|---:|---:|"]
-    files = sorted(run.glob("pipeline/*/result.json")) + sorted(run.glob("ablation/*/*/result.json"))
-    for f in files:
-        res = json.loads(f.read_text())
+    found = [(f, json.loads(f.read_text())) for f in [*run.glob("pipeline/*/result.json"), *run.glob("ablation/*/*/result.json")]]
+    if not found:  # an empty table would read as a finished section
+        raise ValueError(f"{run}: no finished scenario (pipeline/*/result.json) to report")
+    found.sort(key=lambda fr: (fr[0].parent.parent.name != "pipeline", fr[0].parent.parent.name, fr[1]["reds"], fr[1]["blues"]))
+    for f, res in found:
         m, c = res["methods"], res["comparisons"]
         how = "hdslc run" if f.parent.parent.name == "pipeline" else f"ablation, {f.parent.parent.name}"
         pair = {k: f"{m[k]['top10_mean']:.3f} / {m[k]['best']:.3f}" if k in m else "not run" for k in ("random", "ga", "stage3", "stage4")}
@@ -114,6 +116,8 @@ def scale_section(run: Path) -> list[str]:
     pc = cfg["pipeline"]
     return out + ["", "Paired differences on the same held-out episodes (95% paired bootstrap; > / < : the interval lies above / "
                   "below 0, ≈ : it contains 0):", "", *diffs, "",
+                  "The last column is the scenario's own time in the invocation that finished it (a resumed or re-measured "
+                  "scenario counts only that invocation's work).", "",
                   f"Settings: the grid preset's (`pipeline.rounds = {pc['rounds']}`, `pipeline.heldout_episodes = "
                   f"{pc['heldout_episodes']}`, `pipeline.validation_episodes = {pc['validation_episodes']}`), Stage 1 reused "
                   "from the grid run (the same seed and Stage 1 settings give the same Stage 1)."]
@@ -151,15 +155,22 @@ def main(argv=None) -> int:
     ap.add_argument("--name", default="results", help="the page NAME.md, its figures under NAME/ (default results)")
     ap.add_argument("--title", default="Results: the paper's grid, reproduced")
     args = ap.parse_args(argv)
-    try:
-        cfg, summary, results = _load(args.run)
-        abl = json.loads(args.ablation.read_text()) if args.ablation else None
-        est = json.loads(args.paper_ga_estimate.read_text()) if args.paper_ga_estimate else None
-        paper_ga = ({f.parent.name: json.loads(f.read_text()) for f in sorted(args.paper_ga.glob("*/result.json"))}
-                    if args.paper_ga else {})
+    try:  # every input is read and every section built before anything is written
+        page = _write(args)
     except (OSError, ValueError, KeyError) as exc:
         print(f"make_results: {exc}", file=sys.stderr)
         return 2
+    print(f"wrote {page}")
+    return 0
+
+
+def _write(args) -> Path:
+    cfg, summary, results = _load(args.run)
+    abl = json.loads(args.ablation.read_text()) if args.ablation else None
+    est = json.loads(args.paper_ga_estimate.read_text()) if args.paper_ga_estimate else None
+    paper_ga = ({f.parent.name: json.loads(f.read_text()) for f in sorted(args.paper_ga.glob("*/result.json"))}
+                if args.paper_ga else {})
+    scale = scale_section(args.scale) if args.scale else None
     figs = args.out / args.name
     figs.mkdir(parents=True, exist_ok=True)
     for src in ("report/fig5_heatmaps.png", "report/fig6_cooccurrence.png", "report/learning_curve.png", "stage1/heatmaps.png"):
@@ -213,8 +224,8 @@ def main(argv=None) -> int:
                   "`swap` swaps and fresh samples, `no_refinement` a control whose weights never leave Stage 1's, `legacy` "
                   "the rule before the paper's refinement was implemented.", "",
                   *ablation_section(abl), ""]
-    if args.scale:
-        lines += ["## Beyond the paper: R = 50 and R = 100", "", *scale_section(args.scale), ""]
+    if scale:
+        lines += ["## Beyond the paper: R = 50 and R = 100", "", *scale, ""]
     if est or paper_ga:
         g = (est or next(iter(paper_ga.values()), {})).get("ga") or {}
         lines += ["## The paper's flat GA at the paper's budget", "",
@@ -226,8 +237,7 @@ def main(argv=None) -> int:
                   *paper_ga_section(paper_ga, est), ""]
     page = args.out / f"{args.name}.md"
     page.write_text("\n".join(lines) + "\n", encoding="utf-8")
-    print(f"wrote {page}")
-    return 0
+    return page
 
 
 if __name__ == "__main__":
