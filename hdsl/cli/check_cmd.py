@@ -50,7 +50,8 @@ def run(args, ui) -> int:
             "warnings": [w.to_json() for w in warnings],
         })
     else:
-        for d in diags + warnings:
+        shown = diags + (warnings if args.strict or not ui.quiet else [])  # -q: errors only, unless warnings fail too
+        for d in shown:
             ui.error(render(d, sources.get(d.path)))
         if not ui.quiet or failed:
             (ui.error if failed else ui.out)(summary(diags + warnings, len(files)))

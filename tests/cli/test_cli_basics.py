@@ -74,6 +74,8 @@ def test_check_warns_of_unused_bindings_and_strict_fails_on_them(tmp_path, capsy
     assert "Success: no errors in 1 file, 1 warning" in out
     assert main(["check", "--strict", str(f)]) == 1
     assert "no errors in 1 file, 1 warning" in capsys.readouterr().err
+    assert main(["check", "-q", str(f)]) == 0
+    assert capsys.readouterr().err == ""  # -q prints only errors
     assert main(["check", "--json", str(f)]) == 0
     data = json.loads(capsys.readouterr().out)
     assert data["diagnostics"] == [] and [w["code"] for w in data["warnings"]] == ["unused"]
