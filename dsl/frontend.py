@@ -9,13 +9,14 @@ raises for a bad input: problems are diagnostics, returned as values.
     read_files(paths)      -> ([(path, text)], diagnostics)   unreadable / undecodable files
     check_text(text, path) -> (CheckedModule | None, diagnostics)    one file
     check_sources(items)   -> ([CheckedProgram], diagnostics)  several files, names unique across them
-    check_paths(paths, sources) -> FrontEnd                    all of the above, and the warnings
+    check_paths(paths, sources) -> FrontEnd                    all of the above (warnings on demand)
     lint_programs(programs) -> [Diagnostic]                   warnings on clean programs (dsl/lint.py)
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import Mapping, Sequence
 
@@ -31,14 +32,19 @@ Source = tuple[str, str]  # (path, text)
 class FrontEnd:
     """What the front end made of some files: the checked programs (in file order,
     then declaration order), every error, the warnings on the programs that checked
-    clean (never a reason to fail a build), and the text of every file read (for
-    rendering the diagnostics)."""
+    clean (never a reason to fail a build; computed on first use, since only
+    ``hdslc check``, the editor and ``hdsl.load`` show them), and the text of every
+    file read (for rendering the diagnostics)."""
 
     programs: tuple[CheckedProgram, ...]
     diagnostics: tuple[Diagnostic, ...]
     sources: Mapping[str, str] = field(default_factory=dict)
     n_files: int = 0
-    warnings: tuple[Diagnostic, ...] = ()
+
+    @cached_property
+    def warnings(self) -> tuple[Diagnostic, ...]:
+        """The lint warnings (dsl/lint.py) on the programs, in program order."""
+        return tuple(lint_programs(self.programs))
 
     @property
     def ok(self) -> bool:
@@ -112,7 +118,7 @@ def check_paths(paths: Sequence[str | Path] = (), sources: Sequence[Source] = ()
     items, diags = read_files(paths)
     items = list(items) + [(str(p), t) for p, t in sources]
     programs, d = check_sources(items)
-    return FrontEnd(tuple(programs), tuple(diags + d), dict(items), len(paths) + len(sources), tuple(lint_programs(programs)))
+    return FrontEnd(tuple(programs), tuple(diags + d), dict(items), len(paths) + len(sources))
 
 
 __all__ = ["FrontEnd", "Source", "check_paths", "check_sources", "check_text", "lint_programs", "read_files"]
