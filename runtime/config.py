@@ -48,28 +48,30 @@ _DEFAULT_WAREHOUSES: tuple[Point, ...] = (
 
 # Named sets of constants: each maps fields to the values that differ from the
 # field defaults below (which are the "dense-ring" scenario's).
-# * "wide-ring" (the default, docs/simulator.md "Calibration at scale"): the
+# * "paper-fit" (the default, docs/simulator.md "The refit"): wide-ring with the
+#   reds 5% faster (speeds 0.084-0.126), the one of three probes whose GA
+#   baseline best at R = 10, B/R 1.5 came nearest the paper's 0.328 (wide-ring:
+#   0.592).
+# * "wide-ring" (the default before the refit, "Calibration at scale"): the
 #   paper's ring up to 10 reds, widening as sqrt(R / 10) beyond, so the swarm's
 #   density at launch stays bounded; contact radii 0.006 tested over the whole
 #   step (swept), and turn rates 3 rad/s so that a deliberate interception still
 #   succeeds at that reach. Random and single-heuristic teams lose more, not
 #   less, as R grows at a fixed B/R.
-# * "paper-fit" (docs/simulator.md "The refit"): wide-ring with the reds 5%
-#   faster (speeds 0.084-0.126), the one of three probes whose GA baseline best
-#   at R = 10, B/R 1.5 came nearest the paper's 0.328 (wide-ring: 0.592).
 # * "dense-ring": the calibration before 2026-12, on cells up to 5 x 8 only
 #   (every swarm on the fixed ring, contact radii 0.015 tested at the end of each
 #   step). It gets easier as R grows beyond ~20 (random teams won 92% at R = 100,
 #   B/R 1.5). It stays so that the runs made with it reproduce.
-DEFAULT_SCENARIO = "wide-ring"
+DEFAULT_SCENARIO = "paper-fit"
+_WIDE_RING: dict[str, Any] = {
+    "collision_test": "swept", "blue_radius": 0.006, "red_radius": 0.006, "blue_turn_rate": 3.0,
+    "red_turn_rate": 3.0, "red_ring_reds": 10, "t_max": 800,
+}
 SCENARIOS: dict[str, dict[str, Any]] = {
-    "wide-ring": {
-        "collision_test": "swept", "blue_radius": 0.006, "red_radius": 0.006, "blue_turn_rate": 3.0,
-        "red_turn_rate": 3.0, "red_ring_reds": 10, "t_max": 800,
-    },
+    "paper-fit": {**_WIDE_RING, "red_min_speed": 0.084, "red_max_speed": 0.126},
+    "wide-ring": _WIDE_RING,
     "dense-ring": {},
 }
-SCENARIOS["paper-fit"] = {**SCENARIOS["wide-ring"], "red_min_speed": 0.084, "red_max_speed": 0.126}
 SCENARIO_NAMES = tuple(SCENARIOS)
 
 

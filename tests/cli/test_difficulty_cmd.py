@@ -17,7 +17,7 @@ from hdsl.cli import main
     (["--population", "0"], "expected a positive integer"),
     (["--episodes", "many"], "expected a positive integer"),
     (["--set", "sim.blue_radius=-1"], "sim.blue_radius"),
-    (["--set", "sim.scenario=nosuch"], "no scenario \"nosuch\" (known: wide-ring, dense-ring, paper-fit)"),
+    (["--set", "sim.scenario=nosuch"], "no scenario \"nosuch\" (known: paper-fit, wide-ring, dense-ring)"),
     (["--heuristics", "/nosuch/dir"], "--heuristics /nosuch/dir: no such file or folder"),
 ])
 def test_bad_arguments_exit_2_with_a_located_message(capsys, args, message):

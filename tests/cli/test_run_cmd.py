@@ -44,7 +44,7 @@ def test_the_report_holds_every_figure(full_run):
     for name in ("fig5_heatmaps", "fig6_cooccurrence", "learning_curve", "stage1/heatmaps", "stage1/learning_curves",
                  "best_R3_B3_launch", "difficulty/curve.png"):
         assert name in page
-    assert "Difficulty curve of this run&#x27;s scenario (wide-ring)" in page
+    assert "Difficulty curve of this run&#x27;s scenario (paper-fit)" in page
     curve = json.loads((full_run / "difficulty" / "curve.json").read_text())
     assert {(r["reds"], r["blues"]) for r in curve["rows"]} == {(2, 2), (3, 3)}
     assert page.count("<img") == page.count("<figcaption>") >= 6  # every figure has its caption

@@ -24,7 +24,7 @@ from hdsl.llm.fake_server import Reply
 
 FLAGS = ["--model", "fake-model", "--rounds", "1", "--candidates", "4", "--max-repairs", "2", "--base", "straight,circle",
          "--retries", "0", "--timeout", "60", "--cells", "2x3", "--population", "8", "--generations", "2", "--episodes", "4",
-         "--heldout", "64", "--replicates", "3"]
+         "--heldout", "64", "--replicates", "5"]  # 5: on the default scenario 3 left lead_nearest's interval across 0
 
 
 def _start(out, server, *extra):

@@ -11,7 +11,7 @@ from hdsl.runtime.config import SimConfig
 from .conftest import load_bench
 
 
-@pytest.mark.parametrize("scenario", ["wide-ring", "dense-ring"])
+@pytest.mark.parametrize("scenario", ["paper-fit", "dense-ring"])
 def test_numpy_all_cores_runs_every_episode_once(library, scenario):
     bench = load_bench("sim")
     blue, _ = library

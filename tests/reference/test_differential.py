@@ -245,10 +245,10 @@ def summarise(name, reports):
 # ---------------------------------------------------------------- cases
 
 CONFIG = SimConfig()
-# The scenarios checked: the default (wide-ring: swept contacts, the widening ring) and
+# The scenarios checked: the default (paper-fit: swept contacts, the widening ring) and
 # dense-ring (contacts sampled at the end of each step), which the older runs used.
-CONFIGS = {"wide-ring": SimConfig(scenario="wide-ring"), "dense-ring": SimConfig(scenario="dense-ring")}
-assert CONFIGS["wide-ring"] == CONFIG
+CONFIGS = {"paper-fit": SimConfig(scenario="paper-fit"), "dense-ring": SimConfig(scenario="dense-ring")}
+assert CONFIGS["paper-fit"] == CONFIG
 # (reds, blues, episodes, seed, squads): squads = (squad of each blue, group sizes) or None (one sub-team)
 # The two 5x8 cases share one compiled shape (two sub-teams): all reds to six blues
 # while two face none (empty allocated sets), and an even split into two sectors.
@@ -259,7 +259,7 @@ DEFAULT_CASES = [
     (5, 8, 3, 14, ((0, 1, 0, 1, 0, 1, 0, 1), (2, 3))),
 ]
 # every case on the default scenario; two of them (one compiled shape each) on dense-ring too
-SCENARIO_CASES = [("wide-ring", c) for c in DEFAULT_CASES] + [("dense-ring", DEFAULT_CASES[1]),
+SCENARIO_CASES = [("paper-fit", c) for c in DEFAULT_CASES] + [("dense-ring", DEFAULT_CASES[1]),
                                                               ("dense-ring", DEFAULT_CASES[3])]
 
 
@@ -392,7 +392,7 @@ def test_launch_ring_matches_jax(oo_sim, numpy_sim, library, scenario, reds, gro
     classes = oo_sim.policy_classes(blue), oo_sim.policy_classes(red)
     present = sum(group_sizes)
     widen = math.sqrt(max(present / config.red_ring_reds, 1.0)) if config.red_ring_reds else 1.0
-    if scenario == "wide-ring" and present > config.red_ring_reds:
+    if scenario == "paper-fit" and present > config.red_ring_reds:
         assert widen > 1.09  # the case does exercise the widening
     lo, hi = config.red_spawn_radius
     for e in range(n):
@@ -415,7 +415,7 @@ def test_launch_ring_matches_jax(oo_sim, numpy_sim, library, scenario, reds, gro
 def test_collisions_match_jax(oo_sim, numpy_sim, library, scenario):
     """The blue-red test of both reference simulators against runtime/sim.py's
     resolve_collisions, on random pre- and post-move positions where pairs come near:
-    the same agents die (wide-ring: at the pair's closest approach over the step;
+    the same agents die (paper-fit: at the pair's closest approach over the step;
     dense-ring: at the end of the step), and the OO simulator's `margin` is the
     relative distance to the reach threshold at that test point."""
     config = CONFIGS[scenario]

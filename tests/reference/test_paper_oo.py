@@ -67,10 +67,10 @@ def test_classes_follow_the_table_order(paper_oo, library):
         assert cls.INT_PARAMS == ints and tuple((n, lo, hi) for n, lo, hi in cls.FLOAT_PARAMS) == floats, name
 
 
-# the default scenario (wide-ring) on every shape; dense-ring (contacts sampled at the end of
+# the default scenario (paper-fit) on every shape; dense-ring (contacts sampled at the end of
 # each step) on the cheapest, so both collision tests are held to runtime/sim.py
 @pytest.mark.parametrize("seed,shape,squads,scenario", [
-    (0, (5, 11), 1, "wide-ring"), (1, (10, 15), 1, "wide-ring"), (2, (6, 11), 2, "wide-ring"), (3, (3, 4), 1, "wide-ring"),
+    (0, (5, 11), 1, "paper-fit"), (1, (10, 15), 1, "paper-fit"), (2, (6, 11), 2, "paper-fit"), (3, (3, 4), 1, "paper-fit"),
     (3, (3, 4), 1, "dense-ring"),
 ])
 def test_same_decisions_as_the_compiled_table(paper_oo, library, seed, shape, squads, scenario):
@@ -97,7 +97,7 @@ def test_same_decisions_as_the_compiled_table(paper_oo, library, seed, shape, sq
         bi, ri, nxt = intents_and_step(state)
         _load(ep, state)
         ep.step()
-        # the same contacts from the same state (swept over the step on wide-ring, at its end on dense-ring)
+        # the same contacts from the same state (swept over the step on paper-fit, at its end on dense-ring)
         np.testing.assert_array_equal([d.alive for d in ep.blues], np.asarray(nxt.blue.alive), f"step {int(state.t)}")
         np.testing.assert_array_equal([d.alive for d in ep.reds], np.asarray(nxt.red.alive), f"step {int(state.t)}")
         contacts += int(np.sum(np.asarray(state.blue.alive) & ~np.asarray(nxt.blue.alive)))
@@ -114,11 +114,11 @@ def test_same_decisions_as_the_compiled_table(paper_oo, library, seed, shape, sq
     print(f"{scenario} {shape}: {contacts} blues lost in contacts")
 
 
-@pytest.mark.parametrize("scenario", ["wide-ring", "dense-ring"])
+@pytest.mark.parametrize("scenario", ["paper-fit", "dense-ring"])
 def test_contacts_match_jax(paper_oo, library, scenario):
     """The hand-written blue-red test (float64) against runtime/sim.py's resolve_collisions on
     random pre- and post-move positions where pairs come near: the same agents are hit
-    (wide-ring: at the pair's closest approach over the step; dense-ring: at its end)."""
+    (paper-fit: at the pair's closest approach over the step; dense-ring: at its end)."""
     blue, red = library
     config = SimConfig(scenario=scenario)
     n_blues, n_reds = 4, 5
@@ -143,7 +143,7 @@ def test_contacts_match_jax(paper_oo, library, scenario):
     assert checked > 350
 
 
-@pytest.mark.parametrize("seed,scenario", [(0, "wide-ring"), (1, "wide-ring"), (2, "wide-ring"), (0, "dense-ring")])
+@pytest.mark.parametrize("seed,scenario", [(0, "paper-fit"), (1, "paper-fit"), (2, "paper-fit"), (0, "dense-ring")])
 def test_same_trajectories_over_the_first_steps(paper_oo, library, seed, scenario):
     blue, red = library
     tables = sim.Tables(blue, red)
@@ -165,7 +165,7 @@ def test_same_trajectories_over_the_first_steps(paper_oo, library, seed, scenari
     assert ep.done == bool(state.done)
 
 
-@pytest.mark.parametrize("scenario", ["wide-ring", "dense-ring"])
+@pytest.mark.parametrize("scenario", ["paper-fit", "dense-ring"])
 @pytest.mark.parametrize("reds,group_sizes", [(25, (25,)), (25, (3, 5)), (12, (12,))])
 def test_numpy_launch_ring(paper_oo, library, scenario, reds, group_sizes):
     """The benchmark's own launch puts the reds on sim.reset's ring: [lo, hi] from the target,
