@@ -143,6 +143,8 @@ def add_parser(sub: Any) -> None:
     s.add_argument("--episodes", type=positive_int, default=None, metavar="N",
                    help="episodes per cell (default 64); with --marginal, the GA's fitness episodes per team and generation (default 16)")
     s.add_argument("--seed", type=int, default=0, help="seed of the episodes (default 0)")
+    s.add_argument("--scenario", metavar="NAME", default=None,
+                   help="the simulator's named scenario (default: SimConfig's default; docs/simulator.md)")
     m = s.add_argument_group("marginal screening (with --marginal)")
     m.add_argument("--marginal", action="store_true", help="measure each candidate's lift to the library instead of its own win rate")
     m.add_argument("--base", metavar="NAME,...", default=None,
@@ -528,14 +530,16 @@ def _screen(args, ui) -> int:
     directory = Path(args.dir)
     if not directory.is_dir():
         raise UsageError(f"{directory}: no such directory")
+    config = _scenario_config(args.scenario)
     if args.marginal:
-        return _screen_marginal(args, ui, directory, cells)
+        return _screen_marginal(args, ui, directory, cells, config)
     cells = cells or parse_cells("1x1,2x2")
     episodes = 64 if args.episodes is None else args.episodes
     build = build_screen_table(directory)
     files = [f.to_json() for f in build.files]
     bad_files = [f for f in build.files if f.status != "ok"]
-    result: dict = {"dir": str(directory), "files": files, "cells": [f"{r}x{b}" for r, b in cells], "episodes": episodes, "seed": args.seed}
+    result: dict = {"dir": str(directory), "files": files, "cells": [f"{r}x{b}" for r, b in cells], "episodes": episodes, "seed": args.seed,
+                    "scenario": config.scenario}
     _files_table(build, directory, ui)
     if not ui.json and not build.files:
         ui.info(f"{directory}: no .hdsl candidates; screening the shipped library alone")
@@ -546,7 +550,7 @@ def _screen(args, ui) -> int:
         ui.error(f"hdslc llm screen: error: {build.error}")
         return EXIT_DIAGNOSTICS
     try:
-        rows = screen_candidates(build.table, cells, episodes, args.seed, build.candidates)
+        rows = screen_candidates(build.table, cells, episodes, args.seed, build.candidates, config)
     except SimulatorUnavailable as exc:
         if ui.json:
             ui.emit_json({**result, "compiled": list(build.table.names), "simulator": "unavailable", "error": str(exc)})
@@ -638,7 +642,18 @@ def _marginal_tables(ui, res, title: str) -> None:
     ui.table(t)
 
 
-def _screen_marginal(args, ui, directory: Path, cells) -> int:
+def _scenario_config(name: str | None):
+    """SimConfig for --scenario NAME (None: the default), or a UsageError naming the known ones."""
+    from hdsl.runtime.config import SCENARIO_NAMES, SimConfig
+
+    if name is None:
+        return SimConfig()
+    if name not in SCENARIO_NAMES:
+        raise UsageError(f"--scenario: no scenario {name!r} (known: {', '.join(SCENARIO_NAMES)})")
+    return SimConfig(scenario=name)
+
+
+def _screen_marginal(args, ui, directory: Path, cells, config) -> int:
     from hdsl.llm.screen import build_screen_table
     from hdsl.runtime.compile_cache import use_compile_cache
     from hdsl.runtime.devices import use_cpu_cores
@@ -647,7 +662,7 @@ def _screen_marginal(args, ui, directory: Path, cells) -> int:
     use_cpu_cores()  # before JAX starts: one CPU device per core
     use_compile_cache()
     build = build_screen_table(directory)
-    result: dict = {"dir": str(directory), "files": [f.to_json() for f in build.files], "marginal": None}
+    result: dict = {"dir": str(directory), "files": [f.to_json() for f in build.files], "scenario": config.scenario, "marginal": None}
     _files_table(build, directory, ui)
     if build.table is None:
         if ui.json:
@@ -663,7 +678,6 @@ def _screen_marginal(args, ui, directory: Path, cells) -> int:
         return EXIT_DIAGNOSTICS
     table = build.table if base == list(build.shipped) else build.table.subset(base + candidates)
 
-    from hdsl.runtime.config import SimConfig
     from hdsl.runtime.marginal import marginal_screen
     from hdsl.runtime.sim import default_red_table
 
@@ -671,7 +685,7 @@ def _screen_marginal(args, ui, directory: Path, cells) -> int:
     ui.info(f"screening {len(candidates)} candidate{'s' * (len(candidates) != 1)} against {len(base)} heuristics on "
             f"{', '.join(f'{r}x{b}' for r, b in settings.cells)}: {n_eps:,} episodes")
     if ui.quiet or ui.json:
-        res = marginal_screen(table, base, candidates, SimConfig(), default_red_table(), settings)
+        res = marginal_screen(table, base, candidates, config, default_red_table(), settings)
     else:
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
@@ -686,7 +700,7 @@ def _screen_marginal(args, ui, directory: Path, cells) -> int:
                     r, b = info["cell"]
                     bar.update(task, completed=info["index"], status=f"{info['arm']} {r}x{b} replicate {info['replicate'] + 1}")
 
-            res = marginal_screen(table, base, candidates, SimConfig(), default_red_table(), settings, progress=progress)
+            res = marginal_screen(table, base, candidates, config, default_red_table(), settings, progress=progress)
     helping = res.helping()
     if ui.json:
         ui.emit_json({**result, "marginal": res.to_json()})

@@ -130,8 +130,9 @@ def build_screen_table(directory: Path, library: bool = True) -> ScreenBuild:
 
 
 def screen_candidates(table, cells: Sequence[tuple[int, int]], episodes: int, seed: int,
-                      candidates: Sequence[str] = ()) -> list[ScreenRow]:
-    """Win rate of every program of table in every (reds, blues) cell.
+                      candidates: Sequence[str] = (), config=None) -> list[ScreenRow]:
+    """Win rate of every program of table in every (reds, blues) cell, on
+    config (a SimConfig; default SimConfig()).
 
     Raises SimulatorUnavailable when the simulator does not provide
     evaluate_table_homogeneous (see the module docstring)."""
@@ -144,7 +145,7 @@ def screen_candidates(table, cells: Sequence[tuple[int, int]], episodes: int, se
         ) from None
     per_cell = []
     for reds, blues in cells:
-        rates = [float(x) for x in evaluate_table_homogeneous(table, reds, blues, episodes, seed)]
+        rates = [float(x) for x in evaluate_table_homogeneous(table, reds, blues, episodes, seed, config=config)]
         if len(rates) != len(table.names):
             raise RuntimeError(f"{SIMULATOR_FUNCTION} returned {len(rates)} win rates for {len(table.names)} programs")
         per_cell.append(rates)

@@ -45,7 +45,8 @@ def fake_screen(monkeypatch):
     state = {"verdicts": {}}
 
     def fake(table, base, candidates, sim, red_table, settings, progress=None):
-        calls.append({"names": table.names, "base": list(base), "candidates": list(candidates), "settings": settings})
+        calls.append({"names": table.names, "base": list(base), "candidates": list(candidates), "settings": settings,
+                      "scenario": sim.scenario})
         if progress:
             progress("start", arms=1 + len(candidates), runs=3, episodes=settings.episodes_for(len(candidates)))
             progress("run", arm="base", cell=(2, 3), replicate=0, index=0, total=3)
@@ -71,6 +72,7 @@ def test_exit_0_when_a_candidate_helps_and_1_when_none_does(cand_dir, fake_scree
     assert call["candidates"] == ["hunter", "ring_guard"] and "chase" in call["base"] and "hunter" not in call["base"]
     s = call["settings"]
     assert (s.replicates, s.seed, s.cells, s.population, s.episodes) == (3, 5, MarginalSettings().cells, 32, 16)
+    assert call["scenario"] == "paper-fit"  # SimConfig's default
 
     state["verdicts"] = {"hunter": (-0.2, -0.3, -0.1, "hurts")}
     assert main(["llm", "screen", str(cand_dir), "--marginal", "--json"]) == 1
@@ -82,8 +84,9 @@ def test_exit_0_when_a_candidate_helps_and_1_when_none_does(cand_dir, fake_scree
 
 def test_the_flags_reach_the_settings_and_base_picks_the_library(cand_dir, fake_screen, capsys):
     calls, _ = fake_screen
-    main(["llm", "screen", str(cand_dir), "--marginal", "--base", "straight,circle", *TINY, "-q"])
+    main(["llm", "screen", str(cand_dir), "--marginal", "--base", "straight,circle", *TINY, "--scenario", "wide-ring", "-q"])
     (call,) = calls
+    assert call["scenario"] == "wide-ring"
     assert call["base"] == ["straight", "circle"]
     assert call["names"] == ("straight", "circle", "hunter", "ring_guard")  # the table holds only what is screened
     s = call["settings"]
@@ -109,6 +112,7 @@ def test_no_candidate_is_exit_1_without_simulating(tmp_path, fake_screen, capsys
     (["--marginal", "--base", "straight,nope"], "--base: 'nope' is not a shipped heuristic"),
     (["--marginal", "--base", "chase,chase"], "given twice"),
     (["--marginal", "--base", "chase,"], "--base"),
+    (["--marginal", "--scenario", "nosuch"], "--scenario: no scenario 'nosuch'"),
 ])
 def test_usage_errors_exit_2(cand_dir, fake_screen, capsys, argv, words):
     assert main(["llm", "screen", str(cand_dir), *argv]) == 2

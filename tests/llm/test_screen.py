@@ -35,8 +35,8 @@ def no_simulator(monkeypatch):
 def fake_simulator(monkeypatch):
     calls = []
 
-    def evaluate_table_homogeneous(table, reds, blues, episodes, seed):
-        calls.append((reds, blues, episodes, seed))
+    def evaluate_table_homogeneous(table, reds, blues, episodes, seed, config=None):
+        calls.append((reds, blues, episodes, seed, config and config.scenario))
         return [0.1 * (i % 10) for i in range(len(table.names))]
 
     mod = types.ModuleType("hdsl.runtime.sim")
@@ -71,7 +71,7 @@ def test_screen_without_the_simulator_says_so(cand_dir, no_simulator):
 def test_screen_with_a_simulator(cand_dir, fake_simulator):
     build = build_screen_table(cand_dir)
     rows = screen_candidates(build.table, [(1, 1), (2, 2)], 8, 3, build.candidates)
-    assert fake_simulator == [(1, 1, 8, 3), (2, 2, 8, 3)]
+    assert fake_simulator == [(1, 1, 8, 3, None), (2, 2, 8, 3, None)]  # config None: the simulator's default
     assert [r.origin for r in rows].count("candidate") == 1 and rows[-1].name == "ring_guard"
     assert len(rows[0].win_rates) == 2
 
@@ -96,7 +96,18 @@ def test_cli_screen_with_a_simulator(cand_dir, fake_simulator, capsys):
     assert "ring_guard" in out and "candidate" in out
 
 
-def test_cli_screen_usage_errors(tmp_path, capsys):
+def test_cli_screen_scenario_reaches_the_simulator(cand_dir, fake_simulator, capsys):
+    assert main(["llm", "screen", str(cand_dir), "--cells", "1x1", "--episodes", "4", "--json"]) == 1
+    assert json.loads(capsys.readouterr().out)["scenario"] == "paper-fit" and fake_simulator[-1][-1] == "paper-fit"
+    assert main(["llm", "screen", str(cand_dir), "--cells", "1x1", "--episodes", "4", "--scenario", "wide-ring", "--json"]) == 1
+    assert json.loads(capsys.readouterr().out)["scenario"] == "wide-ring" and fake_simulator[-1] == (1, 1, 4, 0, "wide-ring")
+
+
+def test_cli_screen_usage_errors(tmp_path, fake_simulator, capsys):
     assert main(["llm", "screen", str(tmp_path / "nope")]) == 2
     assert main(["llm", "screen", str(tmp_path), "--cells", "3"]) == 2
     assert "--cells" in capsys.readouterr().err
+    assert main(["llm", "screen", str(tmp_path), "--scenario", "nosuch"]) == 2
+    err = capsys.readouterr().err
+    assert "--scenario: no scenario 'nosuch' (known: paper-fit, wide-ring, dense-ring)" in err and "Traceback" not in err
+    assert fake_simulator == []  # refused before any work
