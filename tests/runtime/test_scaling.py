@@ -32,7 +32,7 @@ def _slice(config: SimConfig, reds=(10, 30, 60)):
                             programs=["chase"], resamples=200)
 
 
-@pytest.mark.parametrize("scenario", ["wide-ring", "paper-fit"])  # the default and the refit (docs/simulator.md)
+@pytest.mark.parametrize("scenario", ["paper-fit", "wide-ring"])  # the default (the refit) and the calibration before it (docs/simulator.md)
 def test_the_scaled_scenarios_get_no_easier_as_they_grow(scenario):
     rows = _slice(SimConfig(scenario=scenario))
     rises = check_monotone(rows, policies=["random mean", "chase"])
