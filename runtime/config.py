@@ -75,6 +75,14 @@ SCENARIOS: dict[str, dict[str, Any]] = {
 SCENARIO_NAMES = tuple(SCENARIOS)
 
 
+def check_scenario(name: Any) -> str:
+    """`name` if it names a scenario, else a ValueError that lists the known ones
+    (SimConfig, the LLM loop's settings and `--scenario` flags all say it this way)."""
+    if not isinstance(name, str) or name not in SCENARIOS:
+        raise ValueError(f"no scenario {json.dumps(name)} (known: {', '.join(SCENARIO_NAMES)})")
+    return name
+
+
 class ConfigError(UserError, ValueError):
     """A configuration that cannot be used; the message names the file and the field."""
 
@@ -217,9 +225,10 @@ class SimConfig(BaseModel):
     def _no_bools(cls, data: Any) -> Any:
         data = reject_bools(cls, data)
         if isinstance(data, Mapping):
-            name = data.get("scenario", DEFAULT_SCENARIO)
-            if not isinstance(name, str) or name not in SCENARIOS:
-                raise ValueError(f"scenario: no scenario {json.dumps(name)} (known: {', '.join(SCENARIO_NAMES)})")
+            try:
+                name = check_scenario(data.get("scenario", DEFAULT_SCENARIO))
+            except ValueError as exc:
+                raise ValueError(f"scenario: {exc}") from None
             data = {**SCENARIOS[name], **data}
         return data
 

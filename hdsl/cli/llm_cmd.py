@@ -644,13 +644,14 @@ def _marginal_tables(ui, res, title: str) -> None:
 
 def _scenario_config(name: str | None):
     """SimConfig for --scenario NAME (None: the default), or a UsageError naming the known ones."""
-    from hdsl.runtime.config import SCENARIO_NAMES, SimConfig
+    from hdsl.runtime.config import SimConfig, check_scenario
 
     if name is None:
         return SimConfig()
-    if name not in SCENARIO_NAMES:
-        raise UsageError(f"--scenario: no scenario {name!r} (known: {', '.join(SCENARIO_NAMES)})")
-    return SimConfig(scenario=name)
+    try:
+        return SimConfig(scenario=check_scenario(name))
+    except ValueError as exc:
+        raise UsageError(f"--scenario: {exc}") from None
 
 
 def _screen_marginal(args, ui, directory: Path, cells, config) -> int:

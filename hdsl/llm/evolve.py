@@ -157,11 +157,9 @@ class ScreenSettings(_Settings):
     @field_validator("scenario")
     @classmethod
     def _scenario(cls, v):
-        from hdsl.runtime.config import SCENARIOS
+        from hdsl.runtime.config import check_scenario
 
-        if v not in SCENARIOS:
-            raise ValueError(f"unknown scenario {v!r}; choose from {', '.join(SCENARIOS)}")
-        return v
+        return check_scenario(v)
 
 
 def _cell(text: str) -> tuple[int, int]:

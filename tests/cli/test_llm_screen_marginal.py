@@ -112,7 +112,7 @@ def test_no_candidate_is_exit_1_without_simulating(tmp_path, fake_screen, capsys
     (["--marginal", "--base", "straight,nope"], "--base: 'nope' is not a shipped heuristic"),
     (["--marginal", "--base", "chase,chase"], "given twice"),
     (["--marginal", "--base", "chase,"], "--base"),
-    (["--marginal", "--scenario", "nosuch"], "--scenario: no scenario 'nosuch'"),
+    (["--marginal", "--scenario", "nosuch"], "--scenario: no scenario \"nosuch\""),
 ])
 def test_usage_errors_exit_2(cand_dir, fake_screen, capsys, argv, words):
     assert main(["llm", "screen", str(cand_dir), *argv]) == 2

@@ -376,7 +376,7 @@ def test_cli_usage_errors_exit_2_with_a_message(cli, tmp_path):
                          (["--cells", "3"], "--cells: screen.cells: expected cells like 2x3,3x4"),
                          (["--replicates", "1"], "--replicates: screen.replicates"),
                          (["--base", "nope"], "base: 'nope' is neither 'shipped', a shipped heuristic"),
-                         (["--scenario", "moon"], "--scenario: screen.scenario: unknown scenario 'moon'"),
+                         (["--scenario", "moon"], "--scenario: screen.scenario: no scenario \"moon\" (known: paper-fit, wide-ring, dense-ring)"),
                          (["--config", str(tmp_path / "none.toml")], "--config"),
                          (["--rounds", "0"], "argument --rounds: expected a positive integer")):
         code, out, err = cli(*flags)

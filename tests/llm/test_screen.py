@@ -109,5 +109,5 @@ def test_cli_screen_usage_errors(tmp_path, fake_simulator, capsys):
     assert "--cells" in capsys.readouterr().err
     assert main(["llm", "screen", str(tmp_path), "--scenario", "nosuch"]) == 2
     err = capsys.readouterr().err
-    assert "--scenario: no scenario 'nosuch' (known: paper-fit, wide-ring, dense-ring)" in err and "Traceback" not in err
+    assert "--scenario: no scenario \"nosuch\" (known: paper-fit, wide-ring, dense-ring)" in err and "Traceback" not in err
     assert fake_simulator == []  # refused before any work

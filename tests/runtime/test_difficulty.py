@@ -103,6 +103,17 @@ def test_scenario_default_is_a_named_scenario():
     assert SimConfig().scenario in SimConfig.model_fields["scenario"].description
 
 
+def test_every_scenario_check_names_the_known_ones():
+    from hdsl.runtime.config import SCENARIO_NAMES, check_scenario
+
+    assert [check_scenario(n) for n in SCENARIO_NAMES] == list(SCENARIO_NAMES)
+    for bad, shown in (("moon", '"moon"'), (3, "3"), (None, "null")):
+        with pytest.raises(ValueError, match=f"^no scenario {shown} \\(known: {', '.join(SCENARIO_NAMES)}\\)$"):
+            check_scenario(bad)
+    with pytest.raises(ValueError, match='scenario: no scenario "moon"'):
+        SimConfig(scenario="moon")
+
+
 def test_the_run_curve_is_cached_and_remeasured_when_its_settings_change(tmp_path, tables, monkeypatch):
     from hdsl.runtime.runconfig import load_run_config
 
