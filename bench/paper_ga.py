@@ -24,7 +24,9 @@ library and seed:
 
 `--estimate` times two whole generations (after the simulator is compiled) and
 extrapolates the full run, without touching RUN/paper_ga. Results go to
-RUN/paper_ga/R{R}_B{B}/result.json and are reused when present.
+RUN/paper_ga/R{R}_B{B}/result.json and are reused when present. Its `ga_seconds` is the
+wall-clock of the invocation that finished the GA, over `ga_generations_timed` of its
+generations (all of them unless it resumed), paused time included.
 """
 
 from __future__ import annotations
@@ -148,8 +150,10 @@ def _run(cfg, gcfg, blue, red, run, reds, ratio, quiet) -> dict:
     folder.mkdir(parents=True, exist_ok=True)
     meta = {"reds": reds, "blues": blues, "table": blue.hash, "config": digest, "ga": gcfg.model_dump()}
     t0 = time.perf_counter()
+    timed = []  # the generations this invocation ran (after a resume, the last ones only)
 
     def on_gen(g, best, mean):
+        timed.append(g)
         if not quiet:
             print(f"R{reds}_B{blues} generation {g + 1}/{gcfg.generations} best {best:.3f} mean {mean:.3f} "
                   f"({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
@@ -173,7 +177,7 @@ def _run(cfg, gcfg, blue, red, run, reds, ratio, quiet) -> dict:
             "top10": selection.paired_interval(outcomes[name].mean(axis=0), outcomes["ga_paper"].mean(axis=0), pc.bootstrap,
                                                cfg.seed * 1000 + 2 * i + 1)}
     row = {"reds": reds, "blues": blues, "budget_episodes": gcfg.population * gcfg.generations * gcfg.episodes,
-           "ga_seconds": round(ga_seconds, 1), "curve": curve, "methods": results, "comparisons": comparisons}
+           "ga_seconds": round(ga_seconds, 1), "ga_generations_timed": len(timed), "curve": curve, "methods": results, "comparisons": comparisons}
     write_json(done, row)
     if not quiet:
         g, s3, s4 = (results[m] for m in ("ga_paper", "stage3", "stage4"))

@@ -123,6 +123,15 @@ def scale_section(run: Path) -> list[str]:
                   "from the grid run (the same seed and Stage 1 settings give the same Stage 1)."]
 
 
+def _ga_hours(row: dict) -> str:
+    """The wall-clock of the invocation that finished the GA; a resumed one ran only its last generations
+    (results before `ga_generations_timed` was recorded do not say how many)."""
+    hours = f"{row['ga_seconds'] / 3600:.2f}"
+    n = row.get("ga_generations_timed")
+    total = row["curve"][-1]["generation"] + 1 if row.get("curve") else None
+    return hours if n is None or n == total else f"{hours} ({n} of {total} generations)"
+
+
 def paper_ga_section(rows: dict, estimate: dict | None) -> list[str]:
     """bench/paper_ga.py's output: the paper-budget flat GA beside the run's Stages 3-4 (and its time estimate)."""
     out = []
@@ -133,12 +142,12 @@ def paper_ga_section(rows: dict, estimate: dict | None) -> list[str]:
         out.append("")
     if rows:
         out += ["| scenario | paper GA top-10% / best | Stage 3 top-10% / best | Stage 4 top-10% / best | S3 − paper GA, best | "
-                "S4 − paper GA, best | GA hours |", "|---|---:|---:|---:|---:|---:|---:|"]
+                "S4 − paper GA, best | GA hours, last invocation |", "|---|---:|---:|---:|---:|---:|---:|"]
         for k, v in rows.items():
             m, c = v["methods"], v["comparisons"]
             pair = {n: f"{m[n]['top10_mean']:.3f} / {m[n]['best']:.3f}" for n in ("ga_paper", "stage3", "stage4")}
             out.append(f"| {k} | {pair['ga_paper']} | {pair['stage3']} | {pair['stage4']} | {_diff(c['stage3-ga_paper']['best'])} | "
-                       f"{_diff(c['stage4-ga_paper']['best'])} | {v['ga_seconds'] / 3600:.2f} |")
+                       f"{_diff(c['stage4-ga_paper']['best'])} | {_ga_hours(v)} |")
     return out
 
 
