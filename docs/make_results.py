@@ -72,11 +72,23 @@ def comparison_section(results: list[dict]) -> tuple[list[str], dict]:
     return out, {"holds": holds, "n": len(results), "eligible": eligible, "strict_top10": strict_top, "strict_best": strict_best}
 
 
-def paper_section(summary: dict) -> list[str]:
+# The paper's flat GA (its GA baseline, at its own budget), by (R, B): bench/paper_ga.py's scenarios
+PAPER_FLAT_GA = {(10, 15): ("R=10, B/R=1.5", "0.328"), (20, 30): ("R=20, B/R=1.5", "0.13")}
+
+
+def paper_section(summary: dict, paper_ga: dict | None = None) -> list[str]:
+    """The paper's numbers beside the run's; with bench/paper_ga.py's finished scenarios, its GA baseline's
+    numbers beside the flat GA at the paper's budget too (the grid's GA baseline spends far less)."""
     out = ["| number | paper's scenario | paper | hdsl [95% CI] | hdsl's scenario |", "|---|---|---:|---:|---|"]
     for p in summary["paper"]:
         ours = f"{p['hdsl']['value']:.3f} [{p['hdsl']['ci95'][0]:.2f}, {p['hdsl']['ci95'][1]:.2f}]" if p["hdsl"] else "not run"
         out.append(f"| {p['what']} | {p['scenario']} | {p['paper']} | {ours} | {p['hdsl_scenario']} |")
+    for (reds, blues), (scenario, paper) in PAPER_FLAT_GA.items():
+        row = (paper_ga or {}).get(f"R{reds}_B{blues}")
+        if row:
+            m = row["methods"]["ga_paper"]
+            out.append(f"| GA baseline at the paper's budget, best | {scenario} | {paper} | {m['best']:.3f} "
+                       f"[{m['best_ci95'][0]:.2f}, {m['best_ci95'][1]:.2f}] | {scenario} |")
     return out
 
 
@@ -200,10 +212,12 @@ def _write(args) -> Path:
         "and differences carry 95% paired bootstrap intervals.",
         "",
         "## The paper's numbers beside ours", "",
-        *paper_section(summary), "",
+        *paper_section(summary, paper_ga), "",
         "Absolute values can differ: the paper publishes no simulator constants (speeds, radii, turn rates, time step, "
         "spawn geometry), so ours are calibrated (docs/simulator.md) so that the small cells are neither trivial nor hopeless "
-        "and a random population wins sometimes; the budgets here are also far below the paper's (next section). "
+        "and a random population wins sometimes; "
+        + ("the grid's budgets are also far below the paper's (next section), except in the rows \"at the paper's budget\" "
+           "(bench/paper_ga.py, below). " if paper_ga else "the budgets here are also far below the paper's (next section). ") +
         "What should carry over is the shape: Stage 3 far above the GA baseline, Stage 4 above Stage 3, and the gap "
         "growing with R.", "",
         "## Budgets", "",
