@@ -362,9 +362,15 @@ def index_html(cfg, results: dict, names, figures: list[tuple[Path, str]], out_d
     comparisons = table(("R", "B", "B/R", "difference", "top-10% mean", "best"), comp_rows)
     matrix = comparison_matrix(results)
     held = sum(bool(res.get("ordering_holds")) for res in results.values())
-    paper = table(("number", "paper's scenario", "paper", "hdsl [95% CI]", "hdsl's scenario"),
-                  [(p["what"], p["scenario"], p["paper"], _fmt_ci(p["hdsl"]["value"], p["hdsl"]["ci95"]) if p["hdsl"] else "not run",
-                    p["hdsl_scenario"]) for p in paper_rows(results)])
+    quoted = paper_rows(results)
+    if any(p["hdsl"] for p in quoted):
+        paper = table(("number", "paper's scenario", "paper", "hdsl [95% CI]", "hdsl's scenario"),
+                      [(p["what"], p["scenario"], p["paper"], _fmt_ci(p["hdsl"]["value"], p["hdsl"]["ci95"]) if p["hdsl"] else "not run",
+                        p["hdsl_scenario"]) for p in quoted])
+    else:  # a table of "not run" rows would read as results; say which scenarios the paper quotes instead
+        where = sorted({p["scenario"].split(",")[0] for p in quoted}, key=lambda w: int(w[2:]))
+        paper = (f"<p>This run has none of the scenarios the paper quotes numbers for (reds {', '.join(w[2:] for w in where)}); "
+                 "a run of the <code>grid</code> preset has them all.</p>")
     budget = table(("what", "simulated episodes"), [(k, f"{v:,}") for k, v in budgets.items()])
     figs = "".join(
         f'<figure><img src="{e(str(p.relative_to(out_dir)))}" alt="{e(cap.split(".")[0])}"><figcaption>{e(cap)}</figcaption></figure>'

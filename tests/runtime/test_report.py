@@ -147,3 +147,16 @@ def test_matrix_rows_follow_the_grid(n):
     table = report.comparison_matrix(made_up_results(reds, ratios))
     rows = re.findall(r"<tr><td>(\d+)</td><td>(\d+)</td><td>([\d.]+)</td>", table)
     assert [(int(r), float(x)) for r, _b, x in rows] == sorted((r, x) for r in reds for x in ratios)
+
+
+def test_the_paper_numbers_table_is_left_out_when_the_run_has_none_of_its_scenarios(tmp_path):
+    def section(page):
+        return page[page.index("<h2>The paper's numbers"): page.index("<h2>Budgets</h2>")]
+
+    grid = section(page_of(tmp_path, made_up_results()))
+    assert "<table" in grid and grid.count("<tr>") == 1 + len(report.PAPER_NUMBERS)
+    scale = section(page_of(tmp_path, made_up_results(reds=(50, 100), ratios=(1.3, 1.5))))
+    assert "<table" not in scale and "not run" not in scale
+    assert "none of the scenarios the paper quotes numbers for (reds 10, 20, 30)" in scale
+    partial = section(page_of(tmp_path, made_up_results(reds=(10,), ratios=(1.5,))))
+    assert "<table" in partial and "not run" in partial  # some rows measured: the others say so
