@@ -22,6 +22,12 @@ library and seed:
   seed and the scenario), and each is compared with the paper-budget GA on those
   same held-out episodes (paired bootstrap, 95%).
 
+`--stop-after G` runs (or resumes) the GA to generation G of its budget and measures the
+population there the same way, into RUN/paper_ga/R{R}_B{B}/partial_g{G}.json: the first G
+generations of the full run exactly (a generation's keys do not depend on the budget), so
+a later run without it resumes from the same checkpoint to the full budget. A partial
+result's held-out win rate is what the flat GA reached with G/128 of the paper's budget.
+
 `--estimate` times two whole generations (after the simulator is compiled) and
 extrapolates the full run, without touching RUN/paper_ga. Results go to
 RUN/paper_ga/R{R}_B{B}/result.json and are reused when present. Its `ga_seconds` is the
@@ -55,6 +61,7 @@ def main(argv=None) -> int:
     ap.add_argument("--population", type=int, default=1024)
     ap.add_argument("--generations", type=int, default=128)
     ap.add_argument("--episodes", type=int, default=128)
+    ap.add_argument("--stop-after", type=int, metavar="G", help="stop the GA after generation G and measure it there (partial_gG.json)")
     ap.add_argument("--estimate", action="store_true", help="time two generations per scenario and extrapolate; run nothing else")
     ap.add_argument("--json", action="store_true", help="print only the JSON")
     args = ap.parse_args(argv)
@@ -71,14 +78,25 @@ def main(argv=None) -> int:
         scenarios = _scenarios(args.scenarios)
         if min(args.population, args.generations, args.episodes) < 1:
             raise ValueError("--population, --generations and --episodes must be at least 1")
+        if args.stop_after is not None and not 1 <= args.stop_after <= args.generations:
+            raise ValueError(f"--stop-after: expected a generation from 1 to {args.generations}, got {args.stop_after}")
     except (OSError, ValueError) as exc:
         print(f"paper_ga: {exc}", file=sys.stderr)
         return 2
     gcfg = cfg.ga.model_copy(update={"population": args.population, "generations": args.generations, "episodes": args.episodes})
     blue, red = load_tables(cfg)
     out = {"run": str(run), "ga": gcfg.model_dump(), "scenarios": {}}
+    from hdsl.runtime.storage import StorageError
+
     for reds, ratio in scenarios:
-        row = (_estimate if args.estimate else _run)(cfg, gcfg, blue, red, run, reds, ratio, args.json)
+        try:
+            if args.estimate:
+                row = _estimate(cfg, gcfg, blue, red, run, reds, ratio, args.json)
+            else:
+                row = _run(cfg, gcfg, blue, red, run, reds, ratio, args.json, args.stop_after)
+        except StorageError as exc:  # a checkpoint of another run, a corrupt file: what a finished scenario wrote stays
+            print(f"paper_ga: {exc}", file=sys.stderr)
+            return 2
         out["scenarios"][f"R{reds}_B{row['blues']}"] = row
     print(json.dumps(out, indent=1))
     return 0
@@ -122,7 +140,7 @@ def _estimate(cfg, gcfg, blue, red, run, reds, ratio, quiet) -> dict:
     return row
 
 
-def _run(cfg, gcfg, blue, red, run, reds, ratio, quiet) -> dict:
+def _run(cfg, gcfg, blue, red, run, reds, ratio, quiet, stop_after=None) -> dict:
     import numpy as np
 
     from hdsl.runtime import ga, selection
@@ -132,14 +150,20 @@ def _run(cfg, gcfg, blue, red, run, reds, ratio, quiet) -> dict:
     from hdsl.runtime.sim import Tables
     from hdsl.runtime.stage1 import evolve
     from hdsl.runtime.stage4 import Stage4State, populations
-    from hdsl.runtime.storage import read_json, write_json
+    from hdsl.runtime.storage import StorageError, read_arrays, read_json, write_json
 
     blues, ev, params, keys = _setup(cfg, gcfg, blue, red, reds, ratio)
     scen = run / "pipeline" / f"R{reds}_B{blues}"
     folder = run / "paper_ga" / f"R{reds}_B{blues}"
-    done = folder / "result.json"
+    partial = stop_after is not None and stop_after < gcfg.generations
+    done = folder / (f"partial_g{stop_after}.json" if partial else "result.json")
     if done.exists():
         return read_json(done)
+    ckpt = folder / "ga.npz"
+    reached = read_arrays(ckpt)[1].get("generation") if ckpt.exists() else 0
+    if partial and isinstance(reached, int) and reached > stop_after:
+        raise StorageError(f"{ckpt} is at generation {reached}, past --stop-after {stop_after}: "
+                           "its population there is gone (stop at a generation it has not reached yet)")
     if not (scen / "result.json").exists():
         raise SystemExit(f"paper_ga: {scen}: not a finished scenario of the run")
     pc = cfg.pipeline
@@ -158,7 +182,8 @@ def _run(cfg, gcfg, blue, red, run, reds, ratio, quiet) -> dict:
             print(f"R{reds}_B{blues} generation {g + 1}/{gcfg.generations} best {best:.3f} mean {mean:.3f} "
                   f"({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
 
-    gstate, curve, _ = evolve(gcfg, params, keys["ga"], ev, folder / "ga.npz", meta, cfg.stage1.reeval_episodes, on_gen)
+    upto = gcfg.model_copy(update={"generations": stop_after}) if partial else gcfg  # the checkpoint's meta keeps the budget
+    gstate, curve, _ = evolve(upto, params, keys["ga"], ev, ckpt, meta, cfg.stage1.reeval_episodes, on_gen)
     ga_seconds = time.perf_counter() - t0
     fit = np.asarray(gstate.fitness, float)
     trained = {"ga_paper": (gstate.population, np.rint(fit * gcfg.episodes), np.full(len(fit), gcfg.episodes)),
@@ -177,11 +202,12 @@ def _run(cfg, gcfg, blue, red, run, reds, ratio, quiet) -> dict:
             "top10": selection.paired_interval(outcomes[name].mean(axis=0), outcomes["ga_paper"].mean(axis=0), pc.bootstrap,
                                                cfg.seed * 1000 + 2 * i + 1)}
     row = {"reds": reds, "blues": blues, "budget_episodes": gcfg.population * gcfg.generations * gcfg.episodes,
+           "generations_done": len(curve), "episodes_spent": gcfg.population * len(curve) * gcfg.episodes,
            "ga_seconds": round(ga_seconds, 1), "ga_generations_timed": len(timed), "curve": curve, "methods": results, "comparisons": comparisons}
     write_json(done, row)
     if not quiet:
         g, s3, s4 = (results[m] for m in ("ga_paper", "stage3", "stage4"))
-        print(f"R{reds}_B{blues}: paper GA {g['top10_mean']:.3f}/{g['best']:.3f}, Stage 3 {s3['top10_mean']:.3f}/{s3['best']:.3f}, "
+        print(f"R{reds}_B{blues}: paper GA{f' after {len(curve)} generations' if partial else ''} {g['top10_mean']:.3f}/{g['best']:.3f}, Stage 3 {s3['top10_mean']:.3f}/{s3['best']:.3f}, "
               f"Stage 4 {s4['top10_mean']:.3f}/{s4['best']:.3f} (top-10% / best, held-out)", file=sys.stderr, flush=True)
     return row
 

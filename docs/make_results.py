@@ -15,6 +15,9 @@ import shutil
 import sys
 from pathlib import Path
 
+from hdsl.runtime.pipeline import scenario_blues
+from hdsl.runtime.report import PAPER_NUMBERS
+
 ROOT = Path(__file__).resolve().parent
 
 LABELS = {"random": "random", "ga": "GA baseline", "ga_matched": "GA, matched budget", "stage3": "Stage 3", "stage4": "Stage 4"}
@@ -73,7 +76,8 @@ def comparison_section(results: list[dict]) -> tuple[list[str], dict]:
 
 
 # The paper's flat GA (its GA baseline, at its own budget), by (R, B): bench/paper_ga.py's scenarios
-PAPER_FLAT_GA = {(10, 15): ("R=10, B/R=1.5", "0.328"), (20, 30): ("R=20, B/R=1.5", "0.13")}
+PAPER_FLAT_GA = {(r, scenario_blues(r, x)): (f"R={r}, B/R={x:g}", f"{value:g}")
+                 for what, key, stat, r, x, value, _ in PAPER_NUMBERS if (key, stat) == ("ga", "best")}
 
 
 def paper_section(summary: dict, paper_ga: dict | None = None) -> list[str]:

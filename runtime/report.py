@@ -368,8 +368,8 @@ def index_html(cfg, results: dict, names, figures: list[tuple[Path, str]], out_d
                       [(p["what"], p["scenario"], p["paper"], _fmt_ci(p["hdsl"]["value"], p["hdsl"]["ci95"]) if p["hdsl"] else "not run",
                         p["hdsl_scenario"]) for p in quoted])
     else:  # a table of "not run" rows would read as results; say which scenarios the paper quotes instead
-        where = sorted({p["scenario"].split(",")[0] for p in quoted}, key=lambda w: int(w[2:]))
-        paper = (f"<p>This run has none of the scenarios the paper quotes numbers for (reds {', '.join(w[2:] for w in where)}); "
+        reds = sorted({n[3] for n in PAPER_NUMBERS})
+        paper = (f"<p>This run has none of the scenarios the paper quotes numbers for (reds {', '.join(map(str, reds))}); "
                  "a run of the <code>grid</code> preset has them all.</p>")
     budget = table(("what", "simulated episodes"), [(k, f"{v:,}") for k, v in budgets.items()])
     figs = "".join(

@@ -3,13 +3,16 @@
 The uninterrupted run uses one CPU device and the killed one two, so the
 comparison also checks that the results do not depend on the device count."""
 
+import importlib.util
 import json
 import os
 import re
+import shutil
 import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 
@@ -119,3 +122,30 @@ def test_a_killed_pipeline_resumes_to_the_same_result(full_run, tmp_path):
     a = json.loads((full_run / "summary.json").read_text())["rows"]
     b = json.loads((out / "summary.json").read_text())["rows"]
     assert a == b
+
+
+def test_paper_ga_stops_after_a_generation_measures_it_and_resumes_to_the_uninterrupted_result(full_run, tmp_path, capsys):
+    spec = importlib.util.spec_from_file_location("paper_ga", Path(__file__).resolve().parents[2] / "bench" / "paper_ga.py")
+    paper_ga = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(paper_ga)
+    a, b = tmp_path / "a", tmp_path / "b"
+    for d in (a, b):
+        shutil.copytree(full_run, d)
+    small = ["--scenarios", "3x1.0", "--population", "6", "--generations", "3", "--episodes", "4", "--json"]
+    assert paper_ga.main(["--run", str(a), *small, "--stop-after", "0"]) == 2
+    assert "--stop-after: expected a generation from 1 to 3, got 0" in capsys.readouterr().err
+    assert paper_ga.main(["--run", str(a), *small, "--stop-after", "2"]) == 0
+    folder = a / "paper_ga" / "R3_B3"
+    part = json.loads((folder / "partial_g2.json").read_text())
+    assert part["generations_done"] == 2 and len(part["curve"]) == 2 and part["episodes_spent"] == 6 * 2 * 4
+    assert not (folder / "result.json").exists()  # a partial result is not the scenario's result
+    capsys.readouterr()
+    assert paper_ga.main(["--run", str(a), *small, "--stop-after", "1"]) == 2  # generation 1's population is gone
+    assert "at generation 2, past --stop-after 1" in capsys.readouterr().err
+    assert paper_ga.main(["--run", str(a), *small]) == 0  # resumes at generation 2
+    assert paper_ga.main(["--run", str(b), *small]) == 0  # uninterrupted
+    resumed, whole = (json.loads((d / "paper_ga" / "R3_B3" / "result.json").read_text()) for d in (a, b))
+    assert resumed["curve"][:2] == part["curve"] and resumed["generations_done"] == 3
+    for k in ("curve", "methods", "comparisons"):
+        assert resumed[k] == whole[k]
+    assert (resumed["ga_generations_timed"], whole["ga_generations_timed"]) == (1, 3)
