@@ -26,7 +26,7 @@ library and seed:
 population there the same way, into RUN/paper_ga/R{R}_B{B}/partial_g{G}.json: the first G
 generations of the full run exactly (a generation's keys do not depend on the budget), so
 a later run without it resumes from the same checkpoint to the full budget. A partial
-result's held-out win rate is what the flat GA reached with G/128 of the paper's budget.
+result's held-out win rate is what the flat GA reached with G of its generations.
 
 `--estimate` times two whole generations (after the simulator is compiled) and
 extrapolates the full run, without touching RUN/paper_ga. Results go to
@@ -150,7 +150,7 @@ def _run(cfg, gcfg, blue, red, run, reds, ratio, quiet, stop_after=None) -> dict
     from hdsl.runtime.sim import Tables
     from hdsl.runtime.stage1 import evolve
     from hdsl.runtime.stage4 import Stage4State, populations
-    from hdsl.runtime.storage import StorageError, read_arrays, read_json, write_json
+    from hdsl.runtime.storage import StorageError, read_json, write_json
 
     blues, ev, params, keys = _setup(cfg, gcfg, blue, red, reds, ratio)
     scen = run / "pipeline" / f"R{reds}_B{blues}"
@@ -159,11 +159,6 @@ def _run(cfg, gcfg, blue, red, run, reds, ratio, quiet, stop_after=None) -> dict
     done = folder / (f"partial_g{stop_after}.json" if partial else "result.json")
     if done.exists():
         return read_json(done)
-    ckpt = folder / "ga.npz"
-    reached = read_arrays(ckpt)[1].get("generation") if ckpt.exists() else 0
-    if partial and isinstance(reached, int) and reached > stop_after:
-        raise StorageError(f"{ckpt} is at generation {reached}, past --stop-after {stop_after}: "
-                           "its population there is gone (stop at a generation it has not reached yet)")
     if not (scen / "result.json").exists():
         raise SystemExit(f"paper_ga: {scen}: not a finished scenario of the run")
     pc = cfg.pipeline
@@ -183,7 +178,11 @@ def _run(cfg, gcfg, blue, red, run, reds, ratio, quiet, stop_after=None) -> dict
                   f"({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
 
     upto = gcfg.model_copy(update={"generations": stop_after}) if partial else gcfg  # the checkpoint's meta keeps the budget
+    ckpt = folder / "ga.npz"
     gstate, curve, _ = evolve(upto, params, keys["ga"], ev, ckpt, meta, cfg.stage1.reeval_episodes, on_gen)
+    if len(curve) > upto.generations:  # a checkpoint already past G resumes to itself, running nothing
+        raise StorageError(f"{ckpt} is at generation {len(curve)}, past --stop-after {stop_after}: "
+                           "its population there is gone (stop at a generation it has not reached yet)")
     ga_seconds = time.perf_counter() - t0
     fit = np.asarray(gstate.fitness, float)
     trained = {"ga_paper": (gstate.population, np.rint(fit * gcfg.episodes), np.full(len(fit), gcfg.episodes)),
