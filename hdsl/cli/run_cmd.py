@@ -122,9 +122,12 @@ def _print(ui, rows, results):
     for col in ("R", "B", "B/R", "method", "top-10% mean", "best"):
         t.add_column(col, justify="right" if col not in ("method",) else "left")
     for row in rows:
+        # from the unrounded result, as docs/make_results.py does: the rows' 3-decimal values would round twice
+        # (0.74547 -> 0.745 -> "0.74" against the page's "0.75")
+        m = results[(row["reds"], row["B/R"])]["methods"][row["key"]]
         t.add_row(str(row["reds"]), str(row["blues"]), f"{row['B/R']:g}", row["method"],
-                  f"{row['top10']:.3f} [{row['top10_ci95'][0]:.2f}, {row['top10_ci95'][1]:.2f}]",
-                  f"{row['best']:.3f} [{row['best_ci95'][0]:.2f}, {row['best_ci95'][1]:.2f}]")
+                  f"{m['top10_mean']:.3f} [{m['top10_ci95'][0]:.2f}, {m['top10_ci95'][1]:.2f}]",
+                  f"{m['best']:.3f} [{m['best_ci95'][0]:.2f}, {m['best_ci95'][1]:.2f}]")
     ui.table(t)
     held = sum(bool(res.get("ordering_holds")) for res in results.values())
     ui.info(f"Stage 4 >= Stage 3 > GA baseline >= random (paired 95% intervals, both statistics): {held} of {len(results)} scenarios")

@@ -149,3 +149,20 @@ def test_paper_ga_stops_after_a_generation_measures_it_and_resumes_to_the_uninte
     for k in ("curve", "methods", "comparisons"):
         assert resumed[k] == whole[k]
     assert (resumed["ga_generations_timed"], whole["ga_generations_timed"]) == (1, 3)
+
+
+def test_the_terminal_table_rounds_intervals_once(capsys):
+    """The printed table formats each interval from the result itself, not from the summary's 3-decimal rows:
+    a bound of 0.74547 is 0.745 there, and rounding that again would print 0.74 where the report's page says 0.75."""
+    from hdsl.cli._common import Ui
+    from hdsl.cli.run_cmd import _print, summary_rows
+    from hdsl.runtime.pipeline import METHODS
+
+    method = {"top10_mean": 0.5, "top10_ci95": [0.4, 0.6], "best": 0.783203125,
+              "best_ci95": [0.7454715627725407, 0.8167165197706278], "episodes": 512, "budget_episodes": 1}
+    results = {(30, 1.5): {"blues": 45, "methods": {k: dict(method) for k in METHODS}, "ordering_holds": False}}
+    rows = summary_rows(results)
+    assert rows[0]["best_ci95"][0] == 0.745  # what the summary keeps, and why it cannot be formatted again
+    _print(Ui(), rows, results)
+    out = capsys.readouterr().out
+    assert out.count("0.783 [0.75, 0.82]") == len(METHODS) and "[0.74," not in out
